@@ -1,0 +1,314 @@
+"""The switching adaptive controller (30) and the baselines it is compared with.
+
+One control step at sample k takes the measured state, the observer's Phi^ and the
+controller memory, and returns the feasible force command and the new memory:
+
+* adaptive linearizing law (24) ``u_a = (k S - b2^ x - b3^ v + lam vs) / b1^``;
+* RBF law (25) ``u_ann = W^T Z(S) + eps^ + k_ann S``;
+* smooth switching (19) ``eta``; desired force (23) ``u_c = eta u_a + (1-eta) u_ann - Phi^``;
+* auxiliary anti-saturation state xi (28)-(29) and the feasible-force saturation
+  (26)-(27) at the present deflection, from the nominal inverse model;
+* update laws (31a)-(31e), integrated by forward Euler over the sample period.
+
+``x = xs - xu`` and ``v = vs - vu`` (the paper's x_r); ``lam vs`` is the paper's
+"lambda x_s" (slip 5). Signs of (31a)-(31c) are re-derived from (32): see
+docs/derivation.md; ``update_signs='printed'`` reproduces the paper's.
+
+Strategies: ``proposed`` (eta from (19)), ``adaptive`` (eta = 1), ``ann`` (eta = 0),
+``passive`` (constant current), ``skyhook`` and ``groundhook`` (semiactive, clipped to
+the same feasible set).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from .absorber import active_force
+from .backend import SCALAR, safe_denominator
+from .errors import ParameterError, require, require_finite
+from .inverse import feasible_force_range
+from .params import PlantParams
+from .rbf import rbf_centres, rbf_features, rbf_output
+from .switching import switching_weight
+
+STRATEGIES = ('proposed', 'adaptive', 'ann', 'passive', 'skyhook', 'groundhook')
+PAPER_STRATEGIES = ('proposed', 'adaptive', 'ann')
+UPDATE_SIGNS = ('derived', 'printed')
+AUX_MODES = ('derived', 'paper', 'off')
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Gains and settings of the controller, SI units.
+
+    Attributes
+    ----------
+    strategy : str
+        One of :data:`STRATEGIES`.
+    lam : float
+        lambda of S = vs + lambda xs (11) [1/s].
+    k_sliding : float
+        k of the adaptive law (24) [1/s] (S' -> -k S with exact estimates).
+    k_sliding_ann : float
+        k of the RBF law (25) [N s/m]: (25) adds a force, so its k has other units.
+    c1, c2, c3 : float
+        Adaptation gains of b1^ [1/(kg m² s^-2)...], b2^, b3^ (31a)-(31c) (paper: 2).
+    c4, c5 : float
+        Adaptation gains of W^ and eps^ (31d)-(31e) (paper: 4).
+    switch_width : float
+        delta of (19) (paper: 0.1).
+    k_aux, eps_aux, mu_aux : float
+        k_lambda [1/s], epsilon [N] and dead zone mu [N] of the auxiliary state (28).
+    aux_mode : str
+        'derived' (default), 'paper' (28) as printed, or 'off'.
+    update_signs : str
+        'derived' (default, from (32)) or 'printed' (31a)-(31c).
+    rbf_count, rbf_span, rbf_width : int, float, float
+        Number of Gaussian neurons, half-range of their centres [m/s], width [m/s].
+    b1_hat0, b2_hat0, b3_hat0 : float
+        Initial estimates (paper: 0.01 each).
+    eps_hat0, xi0 : float
+        Initial RBF bias [N] and auxiliary state [N]; W^(0) = 0.
+    estimate_limit : float
+        Numerical guard: estimates are kept within +-estimate_limit (reported).
+    passive_current : float
+        Coil current of the ``passive`` strategy [A].
+    c_sky, c_ground : float
+        Skyhook / groundhook gains [N s/m].
+    i_max : float
+        Current limit the feasible set is computed for [A].
+    """
+
+    strategy: str = 'proposed'
+    lam: float = 2.0
+    k_sliding: float = 10.0
+    k_sliding_ann: float = 20.0
+    c1: float = 2.0
+    c2: float = 2.0
+    c3: float = 2.0
+    c4: float = 4.0
+    c5: float = 4.0
+    switch_width: float = 0.1
+    k_aux: float = 2.0
+    eps_aux: float = 0.01
+    mu_aux: float = 1e-3
+    aux_mode: str = 'derived'
+    update_signs: str = 'derived'
+    rbf_count: int = 7
+    rbf_span: float = 0.3
+    rbf_width: float = 0.1
+    b1_hat0: float = 0.01
+    b2_hat0: float = 0.01
+    b3_hat0: float = 0.01
+    eps_hat0: float = 0.0
+    xi0: float = 0.0
+    estimate_limit: float = 1e9
+    passive_current: float = 0.0
+    c_sky: float = 1500.0
+    c_ground: float = 1500.0
+    i_max: float = 4.0
+
+    def __post_init__(self) -> None:
+        require(self.strategy in STRATEGIES, 'strategy', self.strategy, f'one of {STRATEGIES}')
+        require(self.aux_mode in AUX_MODES, 'aux_mode', self.aux_mode, f'one of {AUX_MODES}')
+        require(self.update_signs in UPDATE_SIGNS, 'update_signs', self.update_signs,
+                f'one of {UPDATE_SIGNS}')
+        for f in fields(self):
+            if f.type in ('float', float):
+                require_finite(f.name, getattr(self, f.name))
+        for name in ('lam', 'switch_width', 'rbf_width', 'eps_aux', 'mu_aux', 'i_max',
+                     'estimate_limit', 'rbf_span'):
+            require(getattr(self, name) > 0.0, name, getattr(self, name), '> 0')
+        for name in ('k_sliding', 'k_sliding_ann', 'c1', 'c2', 'c3', 'c4', 'c5', 'k_aux',
+                     'c_sky', 'c_ground'):
+            require(getattr(self, name) >= 0.0, name, getattr(self, name), '>= 0')
+        require(isinstance(self.rbf_count, int) and 1 <= self.rbf_count <= 1000,
+                'rbf_count', self.rbf_count, 'an integer in [1, 1000]')
+        require(0.0 <= self.passive_current <= self.i_max, 'passive_current',
+                self.passive_current, f'in [0, i_max={self.i_max}] A')
+        require(self.b1_hat0 != 0.0, 'b1_hat0', self.b1_hat0, 'non-zero')
+
+    def with_values(self, **values: Any) -> 'ControllerParams':
+        """Validated copy with some fields replaced (types coerced to the field's)."""
+        kinds = {f.name: f.type for f in fields(self)}
+        out = {}
+        for key, value in values.items():
+            if key not in kinds:
+                raise ParameterError(key, value, f'one of {sorted(kinds)}')
+            kind = kinds[key]
+            out[key] = (str(value) if kind in ('str', str) else
+                        int(value) if kind in ('int', int) else float(value))
+        return replace(self, **out)
+
+    @property
+    def centres(self) -> np.ndarray:
+        """RBF centres [m/s]."""
+        return rbf_centres(self.rbf_count, self.rbf_span)
+
+
+class ControllerState(NamedTuple):
+    """Controller memory: estimates b1^..b3^, RBF weights W^ [N] and bias eps^ [N], xi [N]."""
+
+    b1: Any
+    b2: Any
+    b3: Any
+    w: Any
+    eps: Any
+    xi: Any
+
+
+class ControlOutput(NamedTuple):
+    """Everything one control step computed (all [N] unless noted)."""
+
+    force: Any        # feasible command u, what the driver realises
+    u_c: Any          # desired force (23)
+    u_a: Any          # adaptive law (24)
+    u_ann: Any        # RBF law (25)
+    u_au: Any         # auxiliary term (29)
+    excess: Any       # u_cmd - u, the saturation excess of (27)
+    eta: Any          # switching weight (19) [-]
+    s: Any            # sliding variable (11) [m/s]
+    u_min: Any
+    u_max: Any
+
+
+def controller_init(cp: ControllerParams, runs: int | None = None) -> ControllerState:
+    """Initial memory; ``runs`` gives a batch of that many identical runs (numpy arrays)."""
+    if runs is None:
+        return ControllerState(cp.b1_hat0, cp.b2_hat0, cp.b3_hat0, np.zeros(cp.rbf_count),
+                               cp.eps_hat0, cp.xi0)
+    full = lambda v: np.full(runs, float(v))  # noqa: E731
+    return ControllerState(full(cp.b1_hat0), full(cp.b2_hat0), full(cp.b3_hat0),
+                           np.zeros((runs, cp.rbf_count)), full(cp.eps_hat0), full(cp.xi0))
+
+
+def _aux_rate_split(xi, s, excess, cp: ControllerParams, dt: float, xp):
+    """Advance xi over dt for the auxiliary system; see docs/derivation.md (A).
+
+    The parts of xi' that are singular in xi (``-c / xi``) are integrated exactly as
+    ``d(xi²)/dt = -2c`` so a small xi cannot overshoot through zero; the rest by Euler.
+    """
+    outside = abs(xi) >= cp.mu_aux
+    if cp.aux_mode == 'derived':
+        # xi' = -k xi - excess - (|S e| + e²/2) / xi   (|xi| >= mu)
+        # xi' = -k xi - excess                         (|xi| <  mu)
+        linear = xi + dt * (-cp.k_aux * xi - excess)
+        c = abs(s * excess) + 0.5 * excess * excess
+    else:
+        # (28) as printed: xi' = -k xi - (S e + |xi|) / xi + tanh(xi / eps) (|xi| >= mu), else 0
+        sgn = xp.where(xi < 0.0, -1.0, 1.0)
+        linear = xi + dt * (-cp.k_aux * xi - sgn + xp.tanh(xi / cp.eps_aux))
+        linear = xp.where(outside, linear, xi)
+        c = s * excess
+    sq = xp.maximum(linear * linear - 2.0 * c * dt, 0.0)
+    sgn_lin = xp.where(linear < 0.0, -1.0, 1.0)
+    return xp.where(outside, sgn_lin * xp.sqrt(sq), linear)
+
+
+def control_step(meas, phi_hat, st: ControllerState, cp: ControllerParams,
+                 nominal: PlantParams, dt: float, xp=SCALAR):
+    """One control sample: return ``(new_state, ControlOutput)``.
+
+    Parameters
+    ----------
+    meas : sequence
+        ``(xs, vs, xu, vu)`` measured at this sample [m, m/s, m, m/s].
+    phi_hat : float or ndarray
+        Observer estimate Phi^ [N] at this sample.
+    st : ControllerState
+        Memory after the previous sample.
+    cp : ControllerParams
+        Gains and strategy.
+    nominal : PlantParams
+        The controller's model of the absorber (feasible set, passive force).
+    dt : float
+        Sample period [s], the Euler step of the update laws.
+    """
+    xs, vs, xu, vu = meas[0], meas[1], meas[2], meas[3]
+    x = xs - xu
+    v = vs - vu
+    s = vs + cp.lam * xs
+    u_min, u_max = feasible_force_range(x, v, nominal, cp.i_max, xp)
+    strategy = cp.strategy
+    if strategy not in PAPER_STRATEGIES:
+        if strategy == 'passive':
+            u_c = active_force(cp.passive_current, x, v, nominal)
+        elif strategy == 'skyhook':
+            u_c = cp.c_sky * vs
+        else:  # groundhook
+            u_c = -cp.c_ground * vu
+        force = xp.clip(u_c, u_min, u_max)
+        zero = 0.0 * s
+        out = ControlOutput(force, u_c, zero, zero, zero, u_c - force, zero, s, u_min, u_max)
+        return st, out
+
+    b1, b2, b3 = st.b1, st.b2, st.b3
+    if strategy == 'proposed':
+        eta = switching_weight(b1, b2, b3, cp.switch_width, xp)
+    else:
+        eta = 1.0 + 0.0 * s if strategy == 'adaptive' else 0.0 * s
+    inv_b1 = 1.0 / safe_denominator(b1, xp)
+    f_lin = cp.k_sliding * s - b2 * x - b3 * v + cp.lam * vs
+    u_a = f_lin * inv_b1
+    z_feat = rbf_features(s, cp.centres, cp.rbf_width, xp)
+    u_ann = rbf_output(st.w, z_feat) + st.eps + cp.k_sliding_ann * s
+    u_c = eta * u_a + (1.0 - eta) * u_ann - phi_hat
+
+    xi = st.xi
+    if cp.aux_mode == 'paper':
+        excess = u_c - xp.clip(u_c, u_min, u_max)      # delta of (27)
+        u_au = -excess - xi                               # (29)
+        force = xp.clip(u_c + u_au, u_min, u_max)
+    else:
+        u_au = -xi if cp.aux_mode == 'derived' else 0.0 * s
+        u_cmd = u_c + u_au
+        force = xp.clip(u_cmd, u_min, u_max)
+        excess = u_cmd - force
+    xi_new = (_aux_rate_split(xi, s, excess, cp, dt, xp) if cp.aux_mode != 'off' else xi)
+
+    # Update laws (31a)-(31e). sign = -1 is what (32) demands under (13); +1 is printed.
+    sign = -1.0 if cp.update_signs == 'derived' else 1.0
+    ges = eta * s
+    lim = cp.estimate_limit
+    b1_new = xp.clip(b1 + dt * sign * cp.c1 * ges * f_lin * inv_b1, -lim, lim)
+    b2_new = xp.clip(b2 + dt * sign * cp.c2 * ges * x, -lim, lim)
+    b3_new = xp.clip(b3 + dt * sign * cp.c3 * ges * v, -lim, lim)
+    ann_gain = (1.0 - eta) * s
+    w_new = st.w + (dt * cp.c4) * xp.col(ann_gain) * z_feat
+    eps_new = st.eps + dt * cp.c5 * ann_gain
+    new = ControllerState(b1_new, b2_new, b3_new, w_new, eps_new, xi_new)
+    return new, ControlOutput(force, u_c, u_a, u_ann, u_au, excess, eta, s, u_min, u_max)
+
+
+class SwitchingController:
+    """Stateful controller (what the switching_controller node holds).
+
+    Parameters can be swapped between steps with :meth:`set_params`; the memory
+    (estimates, weights, xi) carries over, so a strategy change does not jump the
+    adaptive state.
+    """
+
+    def __init__(self, params: ControllerParams, nominal: PlantParams, dt: float):
+        self.params = params
+        self.nominal = nominal
+        self.dt = dt
+        self.state = controller_init(params)
+        self.last: ControlOutput | None = None
+
+    def set_params(self, params: ControllerParams) -> None:
+        """Swap in new (already validated) parameters; resize W^ if rbf_count changed."""
+        if params.rbf_count != self.params.rbf_count:
+            self.state = self.state._replace(w=np.zeros(params.rbf_count))
+        self.params = params
+
+    def reset(self) -> None:
+        """Return to the initial estimates (e.g. after a detected divergence)."""
+        self.state = controller_init(self.params)
+
+    def step(self, xs: float, vs: float, xu: float, vu: float, phi_hat: float) -> ControlOutput:
+        """Compute the force command [N] for one sample; see :func:`control_step`."""
+        self.state, self.last = control_step((xs, vs, xu, vu), phi_hat, self.state,
+                                             self.params, self.nominal, self.dt)
+        return self.last

@@ -1,0 +1,141 @@
+"""Hysteresis observer (21) with the correction term (31f).
+
+The paper writes the observer for Phi = (1 - alpha) k0 z directly. Phi jumps whenever
+the coil current changes (its factor (1 - alpha(I)) k0(I) does) while z does not, and
+(9b) holds only at constant current. The default ``form='z'`` therefore observes z and
+reports ``Phi^ = (1 - alpha(I)) k0(I) z^``, which equals (21) at constant current and
+stays exact when the current moves every sample; ``form='phi'`` is (21) as printed.
+
+Discretisation: the Bouc–Wen increment is integrated over the measured deflection
+increment ``dx`` of each sample period (``dz = A dx - beta |dx| z - gamma dx |z|``, an
+RK2 step in dx), which is exact in the deflection and does not need the velocity's
+zero crossings to be resolved. The correction is ``theta = -c6 S`` (static, the form
+the Lyapunov argument (35) needs; default) or ``theta' = -c6 S`` (integral, as (31f) is
+printed).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from .absorber import hysteretic_stiffness
+from .errors import require, require_finite
+from .params import PlantParams
+
+OBSERVER_FORMS = ('z', 'phi')
+CORRECTIONS = ('static', 'integral')
+
+
+@dataclass(frozen=True)
+class ObserverParams:
+    """Observer settings.
+
+    Attributes
+    ----------
+    lam : float
+        Sliding-surface slope lambda of S = vs + lambda xs (11) [1/s].
+    c6 : float
+        Correction gain c6 [N/m]: theta = -c6 S [N/s] enters dPhi^/dt.
+    form : str
+        'z' (default) or 'phi' (as printed), see module doc.
+    correction : str
+        'static' (theta = -c6 S, default) or 'integral' (theta' = -c6 S).
+    state0 : float
+        Initial estimate: z^(0) [m] for form 'z', Phi^(0) [N] for form 'phi'.
+    """
+
+    lam: float = 2.0
+    c6: float = 1.0
+    form: str = 'z'
+    correction: str = 'static'
+    state0: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ('lam', 'c6', 'state0'):
+            require_finite(name, getattr(self, name))
+        require(self.lam > 0.0, 'lam', self.lam, '> 0 1/s')
+        require(self.c6 >= 0.0, 'c6', self.c6, '>= 0')
+        require(self.form in OBSERVER_FORMS, 'form', self.form, f'one of {OBSERVER_FORMS}')
+        require(self.correction in CORRECTIONS, 'correction', self.correction,
+                f'one of {CORRECTIONS}')
+
+
+class ObserverState(NamedTuple):
+    """Observer memory: estimate (z^ [m] or Phi^ [N]), integral correction [N], last x [m]."""
+
+    estimate: float
+    theta: float
+    x_prev: float
+    s_prev: float
+
+
+def observer_init(op: ObserverParams, x0: float = 0.0, s0: float = 0.0) -> ObserverState:
+    """Observer state before the first sample, with deflection x0 [m] and S0 [m/s]."""
+    return ObserverState(op.state0, 0.0, x0, s0)
+
+
+def _bouc_wen_increment(a_eff, beta, gamma, dx, s):
+    return a_eff * dx - beta * abs(dx) * s - gamma * dx * abs(s)
+
+
+def observer_step(st: ObserverState, x, s_new, current, dt: float, op: ObserverParams,
+                  nominal: PlantParams):
+    """Advance the observer over one sample period; return ``(state, phi_hat)``.
+
+    Parameters
+    ----------
+    st : ObserverState
+        State at the previous sample.
+    x : float or ndarray
+        Deflection xs - xu at the new sample [m].
+    s_new : float or ndarray
+        Sliding variable S = vs + lambda xs at the new sample [m/s].
+    current : float or ndarray
+        Coil current applied over the period that just ended [A].
+    dt : float
+        Sample period [s].
+    """
+    a = nominal.A_a + nominal.A_b * current
+    beta = nominal.beta_a + nominal.beta_b * current
+    gamma = nominal.gamma_a + nominal.gamma_b * current
+    kappa = hysteretic_stiffness(current, nominal)
+    dx = x - st.x_prev
+    if op.correction == 'static':
+        theta = -op.c6 * st.s_prev
+        theta_state = st.theta
+    else:
+        theta = st.theta
+        theta_state = st.theta - op.c6 * st.s_prev * dt
+    if op.form == 'z':
+        a_eff, corr = a, dt * theta / kappa
+    else:
+        a_eff, corr = a * kappa, dt * theta
+    s = st.estimate
+    mid = s + 0.5 * _bouc_wen_increment(a_eff, beta, gamma, dx, s)
+    est = s + _bouc_wen_increment(a_eff, beta, gamma, dx, mid) + corr
+    phi_hat = kappa * est if op.form == 'z' else est
+    return ObserverState(est, theta_state, x, s_new), phi_hat
+
+
+class HysteresisObserver:
+    """Stateful observer (what the hysteresis_observer node holds)."""
+
+    def __init__(self, params: ObserverParams, nominal: PlantParams, dt: float):
+        self.params = params
+        self.nominal = nominal
+        self.dt = dt
+        self.state = observer_init(params)
+        self.phi_hat = 0.0 if params.form == 'z' else params.state0
+        if params.form == 'z':
+            self.phi_hat = hysteretic_stiffness(0.0, nominal) * params.state0
+
+    def reset(self, x0: float = 0.0, s0: float = 0.0) -> None:
+        """Forget the estimate; restart from the configured initial state."""
+        self.state = observer_init(self.params, x0, s0)
+
+    def update(self, x: float, s: float, current: float) -> float:
+        """Take the new sample's deflection x [m] and S [m/s], and the current [A] applied
+        since the last sample; return Phi^ [N]."""
+        self.state, self.phi_hat = observer_step(self.state, x, s, current, self.dt,
+                                                 self.params, self.nominal)
+        return self.phi_hat

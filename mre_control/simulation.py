@@ -1,0 +1,261 @@
+"""Offline closed loop: the truth plant, the observer, the controller and the inverse-model
+driver, stepped exactly as the ROS nodes step them, without a ROS graph.
+
+Order of one sample k (the contract the lockstep node test checks):
+
+1. the plant's state at t_k is measured; ``acc_s`` is the sprung acceleration at t_k
+   with the current applied over the previous period;
+2. the observer takes the deflection and S at t_k and the previous current -> Phi^_k;
+3. the controller computes the feasible force u_k from the sample and Phi^_k;
+4. the driver inverts the nominal model for the current I_k nearest to I_{k-1};
+5. the plant holds I_k over [t_k, t_k + dt] (RK4, ``substeps`` substeps).
+
+:func:`simulate` runs one scenario on Python floats; :func:`simulate_batch` runs many
+road realisations at once on numpy arrays (same kernels, see core.backend).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from mre_control.core.absorber import hysteretic_stiffness
+from mre_control.core.backend import ARRAY, SCALAR
+from mre_control.core.controller import (
+    ControllerParams, control_step, controller_init)
+from mre_control.core.errors import ParameterError
+from mre_control.core.inverse import inverse_current
+from mre_control.core.metrics import run_metrics
+from mre_control.core.observer import ObserverParams, observer_init, observer_step
+from mre_control.core.params import PlantParams, parameter_set
+from mre_sim.quarter_car import REST, rk4_step, sprung_acceleration
+from mre_sim.roads import ISO_CLASSES, Road, make_road
+
+COLUMNS = (
+    't', 'zr', 'xs', 'vs', 'xu', 'vu', 'acc_s', 'z', 'phi', 'phi_hat', 'force_cmd',
+    'current', 'eta', 'b1_hat', 'b2_hat', 'b3_hat', 'S', 'u_c', 'u_a', 'u_ann', 'u_au',
+    'excess', 'xi', 'eps_hat', 'u_min', 'u_max',
+)
+"""Columns of timeseries.csv, one row per control sample, SI units."""
+
+SCENARIOS: dict[str, tuple[str, dict[str, Any], float]] = {
+    'bump': ('bump', {}, 5.0),
+    'random': ('random', {}, 10.0),
+    'sine': ('sine', {}, 5.0),
+    'chirp': ('chirp', {}, 10.0),
+    'flat': ('flat', {}, 2.0),
+    **{f'iso_{c}': ('iso', {'road_class': c}, 10.0) for c in ISO_CLASSES},
+}
+"""Scenario name -> (road kind, road options, default duration [s])."""
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """Everything a run depends on; ``run.json`` records all of it."""
+
+    scenario: str = 'bump'
+    duration: float = 5.0
+    rate_hz: float = 1000.0
+    substeps: int = 1
+    plant: PlantParams = field(default_factory=PlantParams)
+    nominal: PlantParams = field(default_factory=PlantParams)
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    observer: ObserverParams = field(default_factory=ObserverParams)
+    road_options: tuple[tuple[str, Any], ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.scenario not in SCENARIOS:
+            raise ParameterError('scenario', self.scenario, f'one of {sorted(SCENARIOS)}')
+        if not (self.duration > 0.0 and math.isfinite(self.duration)):
+            raise ParameterError('duration', self.duration, '> 0 s')
+        if not (1.0 <= self.rate_hz <= 1e5):
+            raise ParameterError('rate_hz', self.rate_hz, 'in [1, 1e5] Hz')
+        if not (isinstance(self.substeps, int) and 1 <= self.substeps <= 1000):
+            raise ParameterError('substeps', self.substeps, 'an integer in [1, 1000]')
+        if self.observer.lam != self.controller.lam:
+            raise ParameterError('observer.lam', self.observer.lam,
+                                 f'equal to controller.lam={self.controller.lam}')
+        if self.controller.i_max > self.plant.i_max:
+            raise ParameterError('controller.i_max', self.controller.i_max,
+                                 f'<= plant.i_max={self.plant.i_max} A')
+
+    @property
+    def dt(self) -> float:
+        """Control period [s]."""
+        return 1.0 / self.rate_hz
+
+    @property
+    def steps(self) -> int:
+        """Number of control samples."""
+        return int(round(self.duration * self.rate_hz))
+
+    def road(self) -> Road:
+        """The scenario's road, with the configured option overrides."""
+        kind, options, _ = SCENARIOS[self.scenario]
+        return make_road(kind, duration=self.duration, **{**options, **dict(self.road_options)})
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready description of the run (SI)."""
+        return {
+            'scenario': self.scenario, 'duration': self.duration, 'rate_hz': self.rate_hz,
+            'substeps': self.substeps, 'road': {'kind': SCENARIOS[self.scenario][0],
+                                                **SCENARIOS[self.scenario][1],
+                                                **dict(self.road_options)},
+            'plant': self.plant.as_dict(), 'controller': {
+                **{k: v for k, v in self.nominal.as_dict().items()},
+                'gains': {f.name: getattr(self.controller, f.name)
+                          for f in fields(self.controller)}},
+            'observer': {f.name: getattr(self.observer, f.name) for f in fields(self.observer)},
+        }
+
+
+def _coerce(text: str) -> Any:
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def config_from_settings(scenario: str = 'bump', strategy: str = 'proposed',
+                         duration: float | None = None, rate_hz: float = 1000.0,
+                         settings: Sequence[str] = ()) -> SimulationConfig:
+    """Build a config from CLI-style ``key=value`` settings.
+
+    Keys: ``plant.<field>``, ``nominal.<field>`` (the controller's model),
+    ``controller.<field>``, ``observer.<field>``, ``road.<option>``, ``substeps``,
+    ``plant_set``/``nominal_set`` (a named parameter set, e.g. ``table1_literal_si``),
+    or a bare controller field (``k_sliding=5``).
+    """
+    groups: dict[str, dict[str, Any]] = {k: {} for k in
+                                         ('plant', 'nominal', 'controller', 'observer', 'road')}
+    top: dict[str, Any] = {}
+    for item in settings:
+        if '=' not in item:
+            raise ParameterError('--set', item, 'of the form key=value')
+        key, value = item.split('=', 1)
+        group, _, name = key.partition('.')
+        if name and group in groups:
+            groups[group][name] = _coerce(value)
+        elif key in ('substeps', 'plant_set', 'nominal_set'):
+            top[key] = _coerce(value)
+        else:
+            groups['controller'][key] = _coerce(value)
+    plant = parameter_set(str(top.get('plant_set', 'table1_mm')))
+    nominal = parameter_set(str(top.get('nominal_set', top.get('plant_set', 'table1_mm'))))
+    plant = plant.with_values(**groups['plant']) if groups['plant'] else plant
+    nominal = nominal.with_values(**groups['nominal']) if groups['nominal'] else nominal
+    ctrl = ControllerParams(strategy=strategy).with_values(**groups['controller'])
+    obs = ObserverParams(lam=ctrl.lam)
+    if groups['observer']:
+        obs = replace(obs, **{k: (str(v) if k in ('form', 'correction') else float(v))
+                              for k, v in groups['observer'].items()})
+    if duration is None:
+        duration = SCENARIOS.get(scenario, ('', {}, 5.0))[2]
+    return SimulationConfig(scenario=scenario, duration=float(duration), rate_hz=float(rate_hz),
+                            substeps=int(top.get('substeps', 1)), plant=plant, nominal=nominal,
+                            controller=ctrl, observer=obs,
+                            road_options=tuple(sorted(groups['road'].items())))
+
+
+@dataclass
+class SimResult:
+    """A finished run: its config, time series (one array per column) and metrics."""
+
+    config: SimulationConfig
+    columns: dict[str, np.ndarray]
+    metrics: dict[str, float]
+
+
+def road_nodes(road: Road, steps: int, dt: float, substeps: int) -> np.ndarray:
+    """Road displacement at every RK4 node of the run: ``steps * 2 * substeps + 1`` values."""
+    t = np.arange(steps * 2 * substeps + 1) * (dt / (2 * substeps))
+    return road.displacement(t)
+
+
+def _closed_loop(cfg: SimulationConfig, zr_nodes, xp, progress: Callable | None):
+    """The loop shared by :func:`simulate` and :func:`simulate_batch`."""
+    plant, nominal, cp, op = cfg.plant, cfg.nominal, cfg.controller, cfg.observer
+    dt, m2 = cfg.dt, 2 * cfg.substeps
+    batch = xp is ARRAY
+    runs = zr_nodes.shape[1] if batch else None
+    zr_seq = zr_nodes if batch else zr_nodes.tolist()
+    zero = np.zeros(runs) if batch else 0.0
+    state = tuple(zero for _ in REST)
+    ctrl = controller_init(cp, runs)
+    current = zero + (cp.passive_current if cp.strategy == 'passive' else 0.0)
+    obs = observer_init(op, zero, zero)
+    phi_hat = (hysteretic_stiffness(current, nominal) * op.state0 if op.form == 'z'
+               else zero + op.state0)
+    rows = []
+    n = cfg.steps
+    report_every = max(n // 100, 1)
+    for k in range(n):
+        xs, vs, xu, vu, z = state
+        zr = zr_seq[m2 * k]
+        acc = sprung_acceleration(state, zr, current, plant)
+        x = xs - xu
+        s = vs + cp.lam * xs
+        if k:
+            obs, phi_hat = observer_step(obs, x, s, current, dt, op, nominal)
+        else:
+            obs = observer_init(op, x, s)
+        phi = hysteretic_stiffness(current, plant) * z
+        ctrl, out = control_step((xs, vs, xu, vu), phi_hat, ctrl, cp, nominal, dt, xp)
+        current = inverse_current(out.force, x, vs - vu, nominal, cp.i_max, current, xp)
+        rows.append((k * dt, zr, xs, vs, xu, vu, acc, z, phi, phi_hat, out.force, current,
+                     out.eta, ctrl.b1, ctrl.b2, ctrl.b3, out.s, out.u_c, out.u_a, out.u_ann,
+                     out.u_au, out.excess, ctrl.xi, ctrl.eps, out.u_min, out.u_max))
+        state = rk4_step(state, zr_seq[m2 * k:m2 * k + m2 + 1], current, dt, plant)
+        if progress is not None and k % report_every == 0:
+            progress(k, n)
+    if progress is not None:
+        progress(n, n)
+    return rows
+
+
+def _columns(rows, runs: int | None) -> dict[str, np.ndarray]:
+    if runs is None:
+        data = np.array(rows, dtype=float)
+        return {name: data[:, i] for i, name in enumerate(COLUMNS)}
+    out = {}
+    for i, name in enumerate(COLUMNS):
+        out[name] = np.array([np.broadcast_to(r[i], (runs,)) for r in rows], dtype=float)
+    return out
+
+
+def simulate(cfg: SimulationConfig, progress: Callable[[int, int], None] | None = None,
+             road: Road | None = None) -> SimResult:
+    """Run one closed-loop scenario on Python floats; see the module doc for the order."""
+    road = cfg.road() if road is None else road
+    nodes = road_nodes(road, cfg.steps, cfg.dt, cfg.substeps)
+    columns = _columns(_closed_loop(cfg, nodes, SCALAR, progress), None)
+    return SimResult(cfg, columns, run_metrics(columns))
+
+
+def simulate_batch(cfg: SimulationConfig, roads: Sequence[Road],
+                   progress: Callable[[int, int], None] | None = None
+                   ) -> list[SimResult]:
+    """Run the same config over many roads at once, vectorised over runs (numpy)."""
+    nodes = np.stack([road_nodes(r, cfg.steps, cfg.dt, cfg.substeps) for r in roads], axis=1)
+    columns = _columns(_closed_loop(cfg, nodes, ARRAY, progress), len(roads))
+    results = []
+    for j in range(len(roads)):
+        cols = {name: columns[name][:, j] for name in COLUMNS}
+        results.append(SimResult(cfg, cols, run_metrics(cols)))
+    return results
+
+
+def metrics_table(results: Mapping[str, SimResult]) -> str:
+    """A plain-text table of the metrics of several runs, one column per run."""
+    names = list(results)
+    keys = list(next(iter(results.values())).metrics)
+    width = max(12, *(len(n) for n in names))
+    lines = ['metric'.ljust(18) + ''.join(n.rjust(width + 2) for n in names)]
+    for key in keys:
+        cells = ''.join(f'{results[n].metrics[key]:.4g}'.rjust(width + 2) for n in names)
+        lines.append(key.ljust(18) + cells)
+    return '\n'.join(lines)

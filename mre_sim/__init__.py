@@ -1,0 +1,1 @@
+"""mre_sim: quarter-car + MRE absorber plant simulator and road profiles."""
