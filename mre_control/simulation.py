@@ -187,7 +187,7 @@ def _closed_loop(cfg: SimulationConfig, zr_nodes, xp, progress: Callable | None)
     state = tuple(zero for _ in REST)
     ctrl = controller_init(cp, runs)
     current = zero + (cp.passive_current if cp.strategy == 'passive' else 0.0)
-    obs = observer_init(op, zero, zero)
+    obs = observer_init(op, zero, zero, zero)
     phi_hat = (hysteretic_stiffness(current, nominal) * op.state0 if op.form == 'z'
                else zero + op.state0)
     rows = []
@@ -198,14 +198,15 @@ def _closed_loop(cfg: SimulationConfig, zr_nodes, xp, progress: Callable | None)
         zr = zr_seq[m2 * k]
         acc = sprung_acceleration(state, zr, current, plant)
         x = xs - xu
+        v = vs - vu
         s = vs + cp.lam * xs
         if k:
-            obs, phi_hat = observer_step(obs, x, s, current, dt, op, nominal)
+            obs, phi_hat = observer_step(obs, x, v, s, current, dt, op, nominal, xp)
         else:
-            obs = observer_init(op, x, s)
+            obs = observer_init(op, x, v, s)
         phi = hysteretic_stiffness(current, plant) * z
         ctrl, out = control_step((xs, vs, xu, vu), phi_hat, ctrl, cp, nominal, dt, xp)
-        current = inverse_current(out.force, x, vs - vu, nominal, cp.i_max, current, xp)
+        current = inverse_current(out.force, x, v, nominal, cp.i_max, current, xp)
         rows.append((k * dt, zr, xs, vs, xu, vu, acc, z, phi, phi_hat, out.force, current,
                      out.eta, ctrl.b1, ctrl.b2, ctrl.b3, out.s, out.u_c, out.u_a, out.u_ann,
                      out.u_au, out.excess, ctrl.xi, ctrl.eps, out.u_min, out.u_max))

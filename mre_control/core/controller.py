@@ -84,7 +84,7 @@ class ControllerParams:
     strategy: str = 'proposed'
     lam: float = 2.0
     k_sliding: float = 10.0
-    k_sliding_ann: float = 20.0
+    k_sliding_ann: float = 200.0
     c1: float = 2.0
     c2: float = 2.0
     c3: float = 2.0

@@ -6,10 +6,11 @@ the coil current changes (its factor (1 - alpha(I)) k0(I) does) while z does not
 reports ``Phi^ = (1 - alpha(I)) k0(I) z^``, which equals (21) at constant current and
 stays exact when the current moves every sample; ``form='phi'`` is (21) as printed.
 
-Discretisation: the Bouc–Wen increment is integrated over the measured deflection
-increment ``dx`` of each sample period (``dz = A dx - beta |dx| z - gamma dx |z|``, an
-RK2 step in dx), which is exact in the deflection and does not need the velocity's
-zero crossings to be resolved. The correction is ``theta = -c6 S`` (static, the form
+Discretisation: Bouc–Wen is rate-independent, ``dz = A dx - beta |dx| z - gamma dx |z|``,
+so the observer integrates it over the measured deflection increment of each sample
+period (an RK2 step in dx) rather than in time. When the deflection rate changes sign
+within the period, the path is split at the turning point of the cubic Hermite
+interpolant of (x, v) at both ends, so the reversal is not lost. The correction is ``theta = -c6 S`` (static, the form
 the Lyapunov argument (35) needs; default) or ``theta' = -c6 S`` (integral, as (31f) is
 printed).
 """
@@ -19,6 +20,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from .absorber import hysteretic_stiffness
+from .backend import SCALAR, safe_denominator
 from .errors import require, require_finite
 from .params import PlantParams
 
@@ -61,25 +63,48 @@ class ObserverParams:
 
 
 class ObserverState(NamedTuple):
-    """Observer memory: estimate (z^ [m] or Phi^ [N]), integral correction [N], last x [m]."""
+    """Observer memory: estimate (z^ [m] or Phi^ [N]), integral correction [N/s], and the
+    previous sample's deflection [m], deflection rate [m/s] and S [m/s]."""
 
     estimate: float
     theta: float
     x_prev: float
+    v_prev: float
     s_prev: float
 
 
-def observer_init(op: ObserverParams, x0: float = 0.0, s0: float = 0.0) -> ObserverState:
-    """Observer state before the first sample, with deflection x0 [m] and S0 [m/s]."""
-    return ObserverState(op.state0, 0.0, x0, s0)
+def observer_init(op: ObserverParams, x0=0.0, v0=0.0, s0=0.0) -> ObserverState:
+    """Observer state before the first sample: deflection x0 [m], rate v0 [m/s], S0 [m/s]."""
+    return ObserverState(op.state0, 0.0, x0, v0, s0)
 
 
 def _bouc_wen_increment(a_eff, beta, gamma, dx, s):
     return a_eff * dx - beta * abs(dx) * s - gamma * dx * abs(s)
 
 
-def observer_step(st: ObserverState, x, s_new, current, dt: float, op: ObserverParams,
-                  nominal: PlantParams):
+def _rk2_in_deflection(a_eff, beta, gamma, dx, s):
+    mid = s + 0.5 * _bouc_wen_increment(a_eff, beta, gamma, dx, s)
+    return s + _bouc_wen_increment(a_eff, beta, gamma, dx, mid)
+
+
+def turning_split(x0, v0, x1, v1, dt: float, xp=SCALAR):
+    """Split the deflection increment of a period into two monotone pieces ``(d1, d2)``.
+
+    If the rate changes sign, the turning point is taken at the time where the linearly
+    interpolated rate vanishes, on the cubic Hermite interpolant of the end points;
+    otherwise ``(x1 - x0, 0)``.
+    """
+    reverses = v0 * v1 < 0.0
+    tau = xp.where(reverses, v0 / safe_denominator(v0 - v1, xp), 1.0)
+    t2, t3 = tau * tau, tau * tau * tau
+    x_turn = ((2.0 * t3 - 3.0 * t2 + 1.0) * x0 + (t3 - 2.0 * t2 + tau) * dt * v0
+              + (3.0 * t2 - 2.0 * t3) * x1 + (t3 - t2) * dt * v1)
+    d1 = xp.where(reverses, x_turn - x0, x1 - x0)
+    return d1, (x1 - x0) - d1
+
+
+def observer_step(st: ObserverState, x, v, s_new, current, dt: float, op: ObserverParams,
+                  nominal: PlantParams, xp=SCALAR):
     """Advance the observer over one sample period; return ``(state, phi_hat)``.
 
     Parameters
@@ -88,6 +113,8 @@ def observer_step(st: ObserverState, x, s_new, current, dt: float, op: ObserverP
         State at the previous sample.
     x : float or ndarray
         Deflection xs - xu at the new sample [m].
+    v : float or ndarray
+        Deflection rate vs - vu at the new sample [m/s].
     s_new : float or ndarray
         Sliding variable S = vs + lambda xs at the new sample [m/s].
     current : float or ndarray
@@ -99,7 +126,7 @@ def observer_step(st: ObserverState, x, s_new, current, dt: float, op: ObserverP
     beta = nominal.beta_a + nominal.beta_b * current
     gamma = nominal.gamma_a + nominal.gamma_b * current
     kappa = hysteretic_stiffness(current, nominal)
-    dx = x - st.x_prev
+    d1, d2 = turning_split(st.x_prev, st.v_prev, x, v, dt, xp)
     if op.correction == 'static':
         theta = -op.c6 * st.s_prev
         theta_state = st.theta
@@ -110,11 +137,10 @@ def observer_step(st: ObserverState, x, s_new, current, dt: float, op: ObserverP
         a_eff, corr = a, dt * theta / kappa
     else:
         a_eff, corr = a * kappa, dt * theta
-    s = st.estimate
-    mid = s + 0.5 * _bouc_wen_increment(a_eff, beta, gamma, dx, s)
-    est = s + _bouc_wen_increment(a_eff, beta, gamma, dx, mid) + corr
+    est = _rk2_in_deflection(a_eff, beta, gamma, d2,
+                             _rk2_in_deflection(a_eff, beta, gamma, d1, st.estimate)) + corr
     phi_hat = kappa * est if op.form == 'z' else est
-    return ObserverState(est, theta_state, x, s_new), phi_hat
+    return ObserverState(est, theta_state, x, v, s_new), phi_hat
 
 
 class HysteresisObserver:
@@ -129,13 +155,13 @@ class HysteresisObserver:
         if params.form == 'z':
             self.phi_hat = hysteretic_stiffness(0.0, nominal) * params.state0
 
-    def reset(self, x0: float = 0.0, s0: float = 0.0) -> None:
+    def reset(self, x0: float = 0.0, v0: float = 0.0, s0: float = 0.0) -> None:
         """Forget the estimate; restart from the configured initial state."""
-        self.state = observer_init(self.params, x0, s0)
+        self.state = observer_init(self.params, x0, v0, s0)
 
-    def update(self, x: float, s: float, current: float) -> float:
-        """Take the new sample's deflection x [m] and S [m/s], and the current [A] applied
-        since the last sample; return Phi^ [N]."""
-        self.state, self.phi_hat = observer_step(self.state, x, s, current, self.dt,
+    def update(self, x: float, v: float, s: float, current: float) -> float:
+        """Take the new sample's deflection x [m], rate v [m/s] and S [m/s], and the
+        current [A] applied since the last sample; return Phi^ [N]."""
+        self.state, self.phi_hat = observer_step(self.state, x, v, s, current, self.dt,
                                                  self.params, self.nominal)
         return self.phi_hat

@@ -1,0 +1,57 @@
+# mre_control: developer entry points. Needs only GNU make and Python 3.11
+# (no sudo, no apt): everything else is pip-installed into .venv from the pins in
+# requirements*.txt.
+
+SHELL := /bin/bash
+PYTHON ?= $(shell command -v python3.11 2>/dev/null || command -v python3)
+VENV ?= .venv
+PIP_VERSION ?= 26.3
+STAMP := $(VENV)/.stamp
+PYTEST_ARGS ?=
+
+.PHONY: help venv demo test bench clean distclean
+
+help:
+	@echo 'make demo       offline comparison run (sets up .venv first)'
+	@echo 'make test       the test suite (sets up .venv first)'
+	@echo 'make bench      timing benchmarks'
+	@echo 'make venv       create/update .venv only'
+	@echo 'make clean      remove build/test artifacts; distclean also removes .venv'
+
+venv: $(STAMP)
+
+# Re-runs are instant: the stamp is only rebuilt when the pins or setup files change.
+# --no-build-isolation: the editable build uses the pinned setuptools in the venv
+# instead of fetching the newest one for every install.
+$(STAMP): requirements.txt requirements-dev.txt setup.py setup.cfg package.xml
+	@test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install --upgrade 'pip==$(PIP_VERSION)'
+	$(VENV)/bin/python -m pip install -r requirements.txt -r requirements-dev.txt
+	$(VENV)/bin/python -m pip install --no-build-isolation -e .
+	@touch $@
+
+demo: $(STAMP)
+	$(VENV)/bin/mre simulate --compare --scenario bump --duration 5 --out out/demo
+
+# Tests get a private ROS log dir (kept only on failure), a private DDS domain
+# (100..200 from the shell's PID unless ROS_DOMAIN_ID is set) and localhost-only
+# discovery, so concurrent runs cannot see each other.
+test: $(STAMP)
+	@logdir=$$(mktemp -d "$${TMPDIR:-/tmp}/mre-ros-log.XXXXXX"); \
+	domain=$${ROS_DOMAIN_ID:-$$((100 + $$$$ % 101))}; \
+	echo "ROS_DOMAIN_ID=$$domain ROS_LOG_DIR=$$logdir"; \
+	ROS_LOG_DIR="$$logdir" ROS_DOMAIN_ID="$$domain" ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
+		$(VENV)/bin/python -m pytest $(PYTEST_ARGS); \
+	rc=$$?; \
+	if [ $$rc -eq 0 ]; then rm -rf "$$logdir"; else echo "ROS logs kept in $$logdir"; fi; \
+	exit $$rc
+
+bench: $(STAMP)
+	$(VENV)/bin/mre bench
+
+clean:
+	rm -rf build install log out .pytest_cache .hypothesis *.egg-info
+	find . -path ./$(VENV) -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +
+
+distclean: clean
+	rm -rf $(VENV)

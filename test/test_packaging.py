@@ -1,0 +1,102 @@
+"""Packaging checks: metadata, console scripts, and a real colcon build."""
+
+from importlib import metadata
+import os
+from pathlib import Path
+import shutil
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGE = 'mre_control'
+# What a colcon workspace needs of this repo (tests, venv, build outputs stay out).
+SOURCE_ENTRIES = ('package.xml', 'setup.py', 'setup.cfg', 'resource', 'mre_control',
+                  'mre_sim', 'config', 'launch')
+COPY_IGNORE = shutil.ignore_patterns('__pycache__', '*.pyc', '*.egg-info')
+
+
+def _console_scripts() -> list:
+    """Names of the console scripts the installed mre_control distribution declares."""
+    dist = metadata.distribution(PACKAGE)
+    return sorted(ep.name for ep in dist.entry_points if ep.group == 'console_scripts')
+
+
+def test_package_xml_matches_setup():
+    root = ET.parse(REPO / 'package.xml').getroot()
+    assert root.get('format') == '3'
+    assert root.findtext('name') == PACKAGE
+    assert root.findtext('export/build_type') == 'ament_python'
+    email = root.find('maintainer').get('email')
+    assert '@' in email and '.' in email.split('@')[1], email
+    assert root.findtext('version') == metadata.version(PACKAGE)
+
+
+def test_executables_on_path():
+    names = _console_scripts()
+    assert 'mre' in names
+    bindir = Path(sys.executable).parent
+    for name in names:
+        exe = bindir / name
+        assert exe.is_file() and os.access(exe, os.X_OK), f'{exe} missing'
+
+
+def _find_colcon() -> str:
+    local = Path(sys.executable).parent / 'colcon'
+    if local.is_file():
+        return str(local)
+    found = shutil.which('colcon')
+    if found is None:
+        pytest.skip('colcon not installed (make venv installs it from requirements-dev.txt)')
+    return found
+
+
+@pytest.mark.slow
+def test_colcon_build(tmp_path):
+    src = tmp_path / 'src' / PACKAGE
+    src.mkdir(parents=True)
+    for entry in SOURCE_ENTRIES:
+        path = REPO / entry
+        if path.is_dir():
+            shutil.copytree(path, src / entry, ignore=COPY_IGNORE)
+        elif path.is_file():
+            shutil.copy2(path, src / entry)
+
+    env = dict(os.environ)
+    env['COLCON_HOME'] = str(tmp_path / 'colcon_home')  # ignore any user colcon config
+    # colcon writes build/, install/ and log/ into its cwd: keep them in tmp_path.
+    result = subprocess.run(
+        [_find_colcon(), 'build', '--base-paths', 'src',
+         '--event-handlers', 'console_direct+'],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-4000:]
+
+    prefix = tmp_path / 'install' / PACKAGE
+    # Identified as ament_python (not plain Python): colcon-ros adds this hook.
+    assert (prefix / 'share' / PACKAGE / 'hook' / 'ament_prefix_path.dsv').is_file()
+    assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages'
+            / PACKAGE).is_file()
+    assert (prefix / 'share' / PACKAGE / 'package.xml').is_file()
+    for pattern in ('config/*.yaml', 'launch/*.py'):
+        for shipped in REPO.glob(pattern):
+            assert (prefix / 'share' / PACKAGE / shipped.relative_to(REPO)).is_file()
+
+    exe = prefix / 'lib' / PACKAGE / 'mre'  # where `ros2 run mre_control mre` looks
+    assert exe.is_file()
+
+    site = (prefix / 'lib' / f'python{sys.version_info.major}.{sys.version_info.minor}'
+            / 'site-packages')
+    env['PYTHONPATH'] = os.pathsep.join(
+        [str(site)] + ([env['PYTHONPATH']] if env.get('PYTHONPATH') else []))
+    where = subprocess.run(
+        [sys.executable, '-c', 'import mre_control; print(mre_control.__file__)'],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
+    assert where.returncode == 0, where.stderr
+    assert Path(where.stdout.strip()).is_relative_to(site), where.stdout  # not the repo
+
+    run = subprocess.run([str(exe), '--help'], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert 'usage' in run.stdout.lower()
