@@ -45,12 +45,12 @@ def _array_col(x):
 
 
 SCALAR = SimpleNamespace(
-    name='scalar', exp=math.exp, tanh=math.tanh, sqrt=math.sqrt, where=_where,
+    name='scalar', exp=math.exp, expm1=math.expm1, tanh=math.tanh, sqrt=math.sqrt, where=_where,
     minimum=min, maximum=max, clip=_clip, sign=_sign, col=_col, isfinite=math.isfinite,
     logical_not=_not,
 )
 ARRAY = SimpleNamespace(
-    name='array', exp=np.exp, tanh=np.tanh, sqrt=np.sqrt, where=np.where,
+    name='array', exp=np.exp, expm1=np.expm1, tanh=np.tanh, sqrt=np.sqrt, where=np.where,
     minimum=np.minimum, maximum=np.maximum, clip=np.clip, sign=np.sign, col=_array_col,
     isfinite=np.isfinite, logical_not=np.logical_not,
 )

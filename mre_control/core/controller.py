@@ -21,6 +21,7 @@ the same feasible set).
 from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
+from functools import cached_property
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -142,9 +143,9 @@ class ControllerParams:
                         int(value) if kind in ('int', int) else float(value))
         return replace(self, **out)
 
-    @property
+    @cached_property
     def centres(self) -> np.ndarray:
-        """RBF centres [m/s]."""
+        """RBF centres [m/s] (computed once per parameter set)."""
         return rbf_centres(self.rbf_count, self.rbf_span)
 
 
@@ -204,7 +205,12 @@ def _aux_rate_split(xi, s, excess, cp: ControllerParams, dt: float, xp):
         c = s * excess
     sq = xp.maximum(linear * linear - 2.0 * c * dt, 0.0)
     sgn_lin = xp.where(linear < 0.0, -1.0, 1.0)
-    return xp.where(outside, sgn_lin * xp.sqrt(sq), linear)
+    magnitude = xp.sqrt(sq)
+    if cp.aux_mode == 'derived':
+        # In continuous time the pull-in term holds xi on the boundary |xi| = mu (it only
+        # acts outside the dead zone); a sampled step must not overshoot it to zero.
+        magnitude = xp.maximum(magnitude, xp.minimum(abs(linear), cp.mu_aux))
+    return xp.where(outside, sgn_lin * magnitude, linear)
 
 
 def control_step(meas, phi_hat, st: ControllerState, cp: ControllerParams,

@@ -23,7 +23,7 @@ def switching_weight(b1_hat, b2_hat, b3_hat, width: float, xp=SCALAR):
     """
     b = singularity_distance(b1_hat, b2_hat, b3_hat, xp)
     r = b / width
-    return 1.0 - xp.exp(-(r * r))
+    return -xp.expm1(-(r * r))   # = 1 - exp(-r²) without cancellation at small r
 
 
 def lemma1_gap(a, eps: float, xp=SCALAR):
