@@ -54,6 +54,12 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench(args: argparse.Namespace) -> int:
+    from mre_control.bench import run_bench
+    run_bench(Path(args.out), args.repeats)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``mre``."""
     parser = argparse.ArgumentParser(
@@ -75,6 +81,10 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument('--quiet', action='store_true', help='no progress display')
     sim.add_argument('--out', default='out/simulate', help='output directory')
     sim.set_defaults(func=_simulate)
+    bench = sub.add_parser('bench', help='benchmarks: print a table, write JSON')
+    bench.add_argument('--repeats', type=int, default=5, help='repeats per figure (median)')
+    bench.add_argument('--out', default='out/bench.json', help='JSON output file')
+    bench.set_defaults(func=_bench)
     return parser
 
 

@@ -224,7 +224,14 @@ def _columns(rows, runs: int | None) -> dict[str, np.ndarray]:
         return {name: data[:, i] for i, name in enumerate(COLUMNS)}
     out = {}
     for i, name in enumerate(COLUMNS):
-        out[name] = np.array([np.broadcast_to(r[i], (runs,)) for r in rows], dtype=float)
+        items = [r[i] for r in rows]
+        if all(isinstance(v, np.ndarray) and v.shape == (runs,) for v in items[:2]):
+            try:
+                out[name] = np.array(items, dtype=float)
+                continue
+            except ValueError:   # a column that is scalar on some samples
+                pass
+        out[name] = np.array([np.broadcast_to(v, (runs,)) for v in items], dtype=float)
     return out
 
 
@@ -238,16 +245,29 @@ def simulate(cfg: SimulationConfig, progress: Callable[[int, int], None] | None 
 
 
 def simulate_batch(cfg: SimulationConfig, roads: Sequence[Road],
-                   progress: Callable[[int, int], None] | None = None
-                   ) -> list[SimResult]:
-    """Run the same config over many roads at once, vectorised over runs (numpy)."""
+                   progress: Callable[[int, int], None] | None = None,
+                   workers: int = 1, keep_columns: bool = True) -> list[SimResult]:
+    """Run the same config over many roads at once, vectorised over runs (numpy).
+
+    ``workers > 1`` splits the runs over that many processes (fork), each vectorised.
+    ``keep_columns=False`` returns the metrics only (batch studies; far less to copy).
+    """
+    if workers > 1 and len(roads) >= 2 * workers:
+        import multiprocessing as mp
+        chunks = [list(roads[i::workers]) for i in range(workers)]
+        with mp.get_context('fork').Pool(workers) as pool:
+            parts = pool.starmap(simulate_batch,
+                                 [(cfg, c, None, 1, keep_columns) for c in chunks])
+        results: list[SimResult | None] = [None] * len(roads)
+        for i, part in enumerate(parts):
+            results[i::workers] = part
+        return results  # type: ignore[return-value]
     nodes = np.stack([road_nodes(r, cfg.steps, cfg.dt, cfg.substeps) for r in roads], axis=1)
     columns = _columns(_closed_loop(cfg, nodes, ARRAY, progress), len(roads))
-    results = []
-    for j in range(len(roads)):
-        cols = {name: columns[name][:, j] for name in COLUMNS}
-        results.append(SimResult(cfg, cols, run_metrics(cols)))
-    return results
+    metrics = run_metrics(columns)
+    return [SimResult(cfg, {name: columns[name][:, j] for name in COLUMNS} if keep_columns
+                      else {}, {k: float(v[j]) for k, v in metrics.items()})
+            for j in range(len(roads))]
 
 
 def metrics_table(results: Mapping[str, SimResult]) -> str:

@@ -13,42 +13,57 @@ METRIC_UNITS = {
 }
 
 
-def rms(x: np.ndarray) -> float:
-    """Root mean square."""
+def rms(x: np.ndarray):
+    """Root mean square over time (axis 0); per run for a 2-D ``(samples, runs)`` array."""
     x = np.asarray(x, float)
-    return float(np.sqrt(np.mean(x * x))) if x.size else math.nan
+    if x.shape[0] == 0:
+        return math.nan
+    out = np.sqrt(np.mean(x * x, axis=0))
+    return float(out) if out.ndim == 0 else out
 
 
-def settling_time(t: np.ndarray, xs: np.ndarray, band: float = 0.05,
-                  floor: float = 1e-4) -> float:
+def _peak(x: np.ndarray):
+    out = np.max(np.abs(np.asarray(x, float)), axis=0)
+    return float(out) if np.ndim(out) == 0 else out
+
+
+def settling_time(t: np.ndarray, xs: np.ndarray, band: float = 0.05, floor: float = 1e-4):
     """Time [s] after which |xs| stays within ``max(band * peak|xs|, floor)`` for good.
 
-    NaN when the response never settles before the end of the record.
+    NaN when the response never settles before the end of the record. A 2-D ``xs``
+    ``(samples, runs)`` gives one value per run.
     """
     a = np.abs(np.asarray(xs, float))
-    if a.size == 0:
+    t = np.asarray(t, float)
+    if a.shape[0] == 0:
         return math.nan
-    limit = max(band * float(a.max()), floor)
-    outside = np.nonzero(a > limit)[0]
-    if outside.size == 0:
-        return float(t[0])
-    last = int(outside[-1])
-    return float(t[last + 1]) if last + 1 < a.size else math.nan
+    limit = np.maximum(band * a.max(axis=0), floor)
+    outside = a > limit
+    n = a.shape[0]
+    # index of the last sample outside the band (-1 if none)
+    last = n - 1 - np.argmax(outside[::-1], axis=0)
+    last = np.where(outside.any(axis=0), last, -1)
+    t_col = t if t.ndim == 1 else t[:, 0]
+    result = np.where(last + 1 < n, t_col[np.minimum(last + 1, n - 1)], math.nan)
+    return float(result) if np.ndim(result) == 0 else result
 
 
-def run_metrics(columns: Mapping[str, np.ndarray]) -> dict[str, float]:
-    """Metrics of one run: RMS/peak sprung acceleration and displacement, peak absorber
-    deflection, RMS/peak force command, RMS current, settling time of xs."""
-    xs = columns['xs']
-    defl = np.asarray(xs) - np.asarray(columns['xu'])
+def run_metrics(columns: Mapping[str, np.ndarray]) -> dict:
+    """Metrics of a run: RMS/peak sprung acceleration and displacement, peak absorber
+    deflection, RMS/peak force command, RMS current, settling time of xs.
+
+    Columns of shape ``(samples,)`` give floats; ``(samples, runs)`` give arrays per run.
+    """
+    xs = np.asarray(columns['xs'])
+    defl = xs - np.asarray(columns['xu'])
     return {
         'rms_acc_s': rms(columns['acc_s']),
-        'peak_acc_s': float(np.max(np.abs(columns['acc_s']))),
+        'peak_acc_s': _peak(columns['acc_s']),
         'rms_xs': rms(xs),
-        'peak_xs': float(np.max(np.abs(xs))),
-        'peak_deflection': float(np.max(np.abs(defl))),
+        'peak_xs': _peak(xs),
+        'peak_deflection': _peak(defl),
         'rms_force': rms(columns['force_cmd']),
-        'peak_force': float(np.max(np.abs(columns['force_cmd']))),
+        'peak_force': _peak(columns['force_cmd']),
         'rms_current': rms(columns['current']),
         'settling_time': settling_time(columns['t'], xs),
     }
