@@ -31,7 +31,7 @@ from .backend import SCALAR, safe_denominator
 from .errors import ParameterError, require, require_finite
 from .inverse import feasible_force_range
 from .params import PlantParams
-from .rbf import rbf_centres, rbf_features, rbf_output
+from .rbf import rbf_centres, rbf_features, rbf_output, rbf_update, rbf_zero_weights
 from .switching import switching_weight
 
 STRATEGIES = ('proposed', 'adaptive', 'ann', 'passive', 'skyhook', 'groundhook')
@@ -148,6 +148,11 @@ class ControllerParams:
         """RBF centres [m/s] (computed once per parameter set)."""
         return rbf_centres(self.rbf_count, self.rbf_span)
 
+    @cached_property
+    def centres_tuple(self) -> tuple[float, ...]:
+        """RBF centres [m/s] as Python floats (the scalar backend's form)."""
+        return tuple(float(c) for c in self.centres)
+
 
 class ControllerState(NamedTuple):
     """Controller memory: estimates b1^..b3^, RBF weights W^ [N] and bias eps^ [N], xi [N]."""
@@ -178,11 +183,12 @@ class ControlOutput(NamedTuple):
 def controller_init(cp: ControllerParams, runs: int | None = None) -> ControllerState:
     """Initial memory; ``runs`` gives a batch of that many identical runs (numpy arrays)."""
     if runs is None:
-        return ControllerState(cp.b1_hat0, cp.b2_hat0, cp.b3_hat0, np.zeros(cp.rbf_count),
-                               cp.eps_hat0, cp.xi0)
+        return ControllerState(cp.b1_hat0, cp.b2_hat0, cp.b3_hat0,
+                               rbf_zero_weights(cp.rbf_count), cp.eps_hat0, cp.xi0)
     full = lambda v: np.full(runs, float(v))  # noqa: E731
     return ControllerState(full(cp.b1_hat0), full(cp.b2_hat0), full(cp.b3_hat0),
-                           np.zeros((runs, cp.rbf_count)), full(cp.eps_hat0), full(cp.xi0))
+                           rbf_zero_weights(cp.rbf_count, runs), full(cp.eps_hat0),
+                           full(cp.xi0))
 
 
 def _aux_rate_split(xi, s, excess, cp: ControllerParams, dt: float, xp):
@@ -258,8 +264,9 @@ def control_step(meas, phi_hat, st: ControllerState, cp: ControllerParams,
     inv_b1 = 1.0 / safe_denominator(b1, xp)
     f_lin = cp.k_sliding * s - b2 * x - b3 * v + cp.lam * vs
     u_a = f_lin * inv_b1
-    z_feat = rbf_features(s, cp.centres, cp.rbf_width, xp)
-    u_ann = rbf_output(st.w, z_feat) + st.eps + cp.k_sliding_ann * s
+    z_feat = rbf_features(s, cp.centres_tuple if xp is SCALAR else cp.centres,
+                          cp.rbf_width, xp)
+    u_ann = rbf_output(st.w, z_feat, xp) + st.eps + cp.k_sliding_ann * s
     u_c = eta * u_a + (1.0 - eta) * u_ann - phi_hat
 
     xi = st.xi
@@ -282,7 +289,7 @@ def control_step(meas, phi_hat, st: ControllerState, cp: ControllerParams,
     b2_new = xp.clip(b2 + dt * sign * cp.c2 * ges * x, -lim, lim)
     b3_new = xp.clip(b3 + dt * sign * cp.c3 * ges * v, -lim, lim)
     ann_gain = (1.0 - eta) * s
-    w_new = st.w + (dt * cp.c4) * xp.col(ann_gain) * z_feat
+    w_new = rbf_update(st.w, (dt * cp.c4) * ann_gain, z_feat, xp)
     eps_new = st.eps + dt * cp.c5 * ann_gain
     new = ControllerState(b1_new, b2_new, b3_new, w_new, eps_new, xi_new)
     return new, ControlOutput(force, u_c, u_a, u_ann, u_au, excess, eta, s, u_min, u_max)
@@ -306,7 +313,7 @@ class SwitchingController:
     def set_params(self, params: ControllerParams) -> None:
         """Swap in new (already validated) parameters; resize W^ if rbf_count changed."""
         if params.rbf_count != self.params.rbf_count:
-            self.state = self.state._replace(w=np.zeros(params.rbf_count))
+            self.state = self.state._replace(w=rbf_zero_weights(params.rbf_count))
         self.params = params
 
     def reset(self) -> None:
