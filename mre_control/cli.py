@@ -14,7 +14,7 @@ from mre_control.core.controller import STRATEGIES
 from mre_control.core.errors import ParameterError
 from mre_control.progress import progress_printer
 from mre_control.simulation import (COLUMNS, SCENARIOS, SimResult, config_from_settings,
-                                    metrics_table, simulate)
+                                    metrics_table, settings_from_params_file, simulate)
 
 
 def write_run(result: SimResult, out: Path) -> None:
@@ -39,8 +39,9 @@ def _simulate(args: argparse.Namespace) -> int:
     out = Path(args.out)
     strategies = list(STRATEGIES) if args.compare else [args.strategy]
     results: dict[str, SimResult] = {}
+    settings = (settings_from_params_file(args.params) if args.params else []) + args.set
     for strategy in strategies:
-        cfg = config_from_settings(args.scenario, strategy, args.duration, args.rate, args.set)
+        cfg = config_from_settings(args.scenario, strategy, args.duration, args.rate, settings)
         label = f'simulate {args.scenario}/{strategy} ({cfg.duration:g} s)'
         result = simulate(cfg, progress=progress_printer(label) if not args.quiet else None)
         results[strategy] = result
@@ -75,6 +76,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help='override a parameter: plant.ms=2.5, nominal.k0a=2e4, '
                           'k_sliding=5, observer.c6=2, road.height=0.01, substeps=4, '
                           'plant_set=table1_literal_si')
+    sim.add_argument('--params', default=None, metavar='FILE',
+                     help='ROS 2 params file (plant.*, nominal.*, controller fields); '
+                          '--set overrides it')
     sim.add_argument('--compare', action='store_true',
                      help='run every strategy, print a table and write figures')
     sim.add_argument('--figures', action='store_true', help='write figures for one run too')

@@ -111,6 +111,37 @@ class SimulationConfig:
         }
 
 
+def settings_from_params_file(path: str) -> list[str]:
+    """``key=value`` settings from a ROS 2 params file (``node: {ros__parameters: ...}``).
+
+    Keys the offline loop understands are kept: ``plant.*``, ``nominal.*``, ``road.*``,
+    ``observer.*``, ``substeps``, ``plant_set``, ``nominal_set`` and controller fields.
+    Blocks are applied in file order (``/**`` first if it comes first), later ones win.
+    Nested mappings (``nominal: {k0a: 1}``) are flattened to dotted names, as ROS does.
+    """
+    import yaml
+    from dataclasses import fields as dc_fields
+    with open(path) as fh:
+        doc = yaml.safe_load(fh) or {}
+    known = {f.name for f in dc_fields(ControllerParams)}
+    out: list[str] = []
+
+    def flatten(prefix: str, value: Any) -> None:
+        if isinstance(value, dict):
+            for k, v in value.items():
+                flatten(f'{prefix}.{k}' if prefix else str(k), v)
+            return
+        group = prefix.partition('.')[0]
+        if (group in ('plant', 'nominal', 'road', 'observer') and '.' in prefix) or \
+                prefix in ('substeps', 'plant_set', 'nominal_set') or prefix in known:
+            out.append(f'{prefix}={value}')
+
+    for block in doc.values():
+        if isinstance(block, dict) and isinstance(block.get('ros__parameters'), dict):
+            flatten('', block['ros__parameters'])
+    return out
+
+
 def _coerce(text: str) -> Any:
     for kind in (int, float):
         try:

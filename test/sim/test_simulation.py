@@ -175,3 +175,17 @@ def test_bad_strategy_and_scenario_raise():
         config_from_settings('bump', 'no_such_strategy', 0.5)
     with pytest.raises(ParameterError):
         config_from_settings('no_such_scenario', 'proposed', 0.5)
+
+
+def test_params_file_settings_reach_plant_nominal_and_controller(tmp_path):
+    from mre_control.simulation import settings_from_params_file
+    path = tmp_path / 'p.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    plant:\n      ms: 3.0\n'
+                    '    nominal.k0a: 21000.0\n'
+                    'switching_controller:\n  ros__parameters:\n    k_sliding: 5.0\n'
+                    '    use_sim_time: false\n')
+    settings = settings_from_params_file(str(path))
+    assert settings == ['plant.ms=3.0', 'nominal.k0a=21000.0', 'k_sliding=5.0']
+    cfg = config_from_settings('bump', 'proposed', 0.1, settings=settings)
+    assert (cfg.plant.ms, cfg.nominal.k0a, cfg.controller.k_sliding) == (3.0, 21000.0, 5.0)
+    assert cfg.nominal.ms == 2.45 and cfg.plant.k0a == 22000.0
