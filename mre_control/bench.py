@@ -7,10 +7,10 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 import platform
 import statistics
 import time
-from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np

@@ -6,15 +6,22 @@ import argparse
 import csv
 import json
 import math
-import sys
 from pathlib import Path
+import sys
 from typing import Sequence
 
 from mre_control.core.controller import STRATEGIES
 from mre_control.core.errors import ParameterError
 from mre_control.progress import progress_printer
-from mre_control.simulation import (COLUMNS, SCENARIOS, SimResult, config_from_settings,
-                                    metrics_table, settings_from_params_file, simulate)
+from mre_control.simulation import (
+    COLUMNS,
+    SCENARIOS,
+    SimResult,
+    config_from_settings,
+    metrics_table,
+    settings_from_params_file,
+    simulate,
+)
 
 
 def write_run(result: SimResult, out: Path) -> None:

@@ -15,16 +15,15 @@ road realisations at once on numpy arrays (same kernels, see core.backend).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, fields, replace
+import math
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
 from mre_control.core.absorber import hysteretic_stiffness
 from mre_control.core.backend import ARRAY, SCALAR
-from mre_control.core.controller import (
-    ControllerParams, control_step, controller_init)
+from mre_control.core.controller import ControllerParams, control_step, controller_init
 from mre_control.core.errors import ParameterError
 from mre_control.core.inverse import inverse_current
 from mre_control.core.metrics import run_metrics
@@ -119,8 +118,9 @@ def settings_from_params_file(path: str) -> list[str]:
     Blocks are applied in file order (``/**`` first if it comes first), later ones win.
     Nested mappings (``nominal: {k0a: 1}``) are flattened to dotted names, as ROS does.
     """
-    import yaml
     from dataclasses import fields as dc_fields
+
+    import yaml
     with open(path) as fh:
         doc = yaml.safe_load(fh) or {}
     known = {f.name for f in dc_fields(ControllerParams)}

@@ -6,8 +6,8 @@ velocity is exact (analytic), which the energy-balance test relies on.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, fields
+import math
 from typing import Any, Protocol
 
 import numpy as np

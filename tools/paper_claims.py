@@ -47,6 +47,7 @@ def claims(scenario: str, duration: float, signs: str) -> list[str]:
     a = runs['adaptive'].columns
     phi_err = np.abs(c['phi_hat'] - c['phi'])
     after = t >= 0.2 + (0.5 if scenario == 'bump' else 0.0)
+    phi_peak = max(np.abs(c['phi']).max(), 1e-12)
     lines += [
         '',
         f'* proposed: η first exceeds 0.5 at t = {first_time(t, c["eta"] > 0.5):.3f} s; '
@@ -59,8 +60,8 @@ def claims(scenario: str, duration: float, signs: str) -> list[str]:
         f't = {t[np.argmin(np.abs(a["b1_hat"]))]:.3f} s; peak desired |u_c| = '
         f'{np.max(np.abs(a["u_c"])):.3g} N at t = {t[np.argmax(np.abs(a["u_c"]))]:.3f} s.',
         f'* observer (proposed): max |Φ̂ − Φ| over the excitation after 0.2 s = '
-        f'{phi_err[after].max():.3g} N, i.e. {100*phi_err[after].max()/max(np.abs(c["phi"]).max(), 1e-12):.2f} % '
-        f'of max |Φ| = {np.abs(c["phi"]).max():.3g} N.',
+        f'{phi_err[after].max():.3g} N, i.e. {100 * phi_err[after].max() / phi_peak:.2f} % '
+        f'of max |Φ| = {phi_peak:.3g} N.',
         '']
     return lines
 

@@ -6,8 +6,8 @@ of Table 1's units (docs/units.md). Prints a table; writes docs/figures/loops_*.
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
+import sys
 
 import numpy as np
 

@@ -2,8 +2,15 @@
 
 Nothing under this package imports rclpy; the nodes are thin wrappers around it.
 """
-from .controller import (STRATEGIES, ControllerParams, ControllerState, ControlOutput,
-                         SwitchingController, control_step, controller_init)
+from .controller import (
+                         STRATEGIES,
+                         ControllerParams,
+                         ControllerState,
+                         ControlOutput,
+                         SwitchingController,
+                         control_step,
+                         controller_init,
+)
 from .errors import ParameterError
 from .inverse import feasible_force_range, inverse_current
 from .observer import HysteresisObserver, ObserverParams, observer_init, observer_step

@@ -134,13 +134,21 @@ class ControllerParams:
     def with_values(self, **values: Any) -> 'ControllerParams':
         """Validated copy with some fields replaced (types coerced to the field's)."""
         kinds = {f.name: f.type for f in fields(self)}
-        out = {}
+        out: dict[str, Any] = {}
         for key, value in values.items():
             if key not in kinds:
                 raise ParameterError(key, value, f'one of {sorted(kinds)}')
             kind = kinds[key]
-            out[key] = (str(value) if kind in ('str', str) else
-                        int(value) if kind in ('int', int) else float(value))
+            try:
+                if kind in ('int', int):
+                    number = float(value)
+                    if not number.is_integer():
+                        raise ValueError(value)
+                    out[key] = int(number)
+                else:
+                    out[key] = str(value) if kind in ('str', str) else float(value)
+            except (TypeError, ValueError):
+                raise ParameterError(key, value, f'a value of type {kind}') from None
         return replace(self, **out)
 
     @cached_property

@@ -14,8 +14,8 @@ requests no current can reach.
 """
 from __future__ import annotations
 
-from .backend import SCALAR, TINY, safe_denominator
 from .absorber import active_force_coefficients
+from .backend import SCALAR, TINY, safe_denominator
 from .params import PlantParams
 
 

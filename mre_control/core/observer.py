@@ -10,9 +10,10 @@ Discretisation: Bouc–Wen is rate-independent, ``dz = A dx - beta |dx| z - gamm
 so the observer integrates it over the measured deflection increment of each sample
 period (an RK2 step in dx) rather than in time. When the deflection rate changes sign
 within the period, the path is split at the turning point of the cubic Hermite
-interpolant of (x, v) at both ends, so the reversal is not lost. The correction is ``theta = -c6 S`` (static, the form
-the Lyapunov argument (35) needs; default) or ``theta' = -c6 S`` (integral, as (31f) is
-printed).
+interpolant of (x, v) at both ends, so the reversal is not lost.
+
+The correction is ``theta = -c6 S`` (static, the form the Lyapunov argument (35) needs;
+default) or ``theta' = -c6 S`` (integral, as (31f) is printed).
 """
 from __future__ import annotations
 

@@ -96,7 +96,7 @@ class PlantParams:
                     'beta(I) >= |gamma(I)| (dissipative loop)' + at)
 
     def coefficients(self, current: float) -> tuple[float, float, float, float, float, float]:
-        """Return ``(k0, c0, alpha, A, beta, gamma)`` at coil current ``current`` [A], (3a)-(3f)."""
+        """``(k0, c0, alpha, A, beta, gamma)`` at coil current ``current`` [A], (3a)-(3f)."""
         return (self.k0a + self.k0b * current, self.c0a + self.c0b * current,
                 self.alpha_a + self.alpha_b * current, self.A_a + self.A_b * current,
                 self.beta_a + self.beta_b * current, self.gamma_a + self.gamma_b * current)

@@ -13,8 +13,14 @@ import math
 import numpy as np
 import pytest
 
-from mre_control.core.absorber import (absorber_force, active_force, hysteretic_force,
-                                       hysteretic_stiffness, passive_force, z_rate)
+from mre_control.core.absorber import (
+    absorber_force,
+    active_force,
+    hysteretic_force,
+    hysteretic_stiffness,
+    passive_force,
+    z_rate,
+)
 from mre_control.core.params import TABLE1_LITERAL_SI, TABLE1_MM
 
 AMPLITUDES = (0.4e-3, 0.8e-3)     # [m]

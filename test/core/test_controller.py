@@ -4,8 +4,13 @@ import pytest
 
 from mre_control.core.absorber import active_force
 from mre_control.core.backend import ARRAY
-from mre_control.core.controller import (ControllerParams, SwitchingController,
-                                         _aux_rate_split, control_step, controller_init)
+from mre_control.core.controller import (
+    ControllerParams,
+    SwitchingController,
+    _aux_rate_split,
+    control_step,
+    controller_init,
+)
 from mre_control.core.errors import ParameterError
 from mre_control.core.inverse import feasible_force_range, inverse_current
 from mre_control.core.params import TABLE1_MM
@@ -195,3 +200,16 @@ def test_invalid_controller_params_are_refused(bad):
     with pytest.raises(ParameterError) as err:
         ControllerParams(**bad)
     assert next(iter(bad)) in str(err.value)
+
+
+@pytest.mark.parametrize('key, value', [('k_sliding', 'fast'), ('rbf_count', 7.5),
+                                        ('rbf_count', 'x'), ('no_such_gain', 1.0)])
+def test_with_values_refuses_wrong_types_and_names(key, value):
+    with pytest.raises(ParameterError, match=key):
+        ControllerParams().with_values(**{key: value})
+
+
+def test_with_values_coerces_and_validates():
+    cp = ControllerParams().with_values(k_sliding='5', rbf_count=9.0, strategy='ann')
+    assert (cp.k_sliding, cp.rbf_count, cp.strategy) == (5.0, 9, 'ann')
+    assert len(cp.centres) == 9

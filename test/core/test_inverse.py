@@ -17,10 +17,10 @@ or a vertex it ignores); over I in [0, 4] A that changes a force by at most
 """
 import math
 
-import numpy as np
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+import numpy as np
+import pytest
 
 from mre_control.core.absorber import active_force, active_force_coefficients
 from mre_control.core.backend import ARRAY, SCALAR, TINY

@@ -8,7 +8,6 @@ law), V = S²/2 + sum b~_i²/(2 c_i) + b1 Phi~²/(2 c6) + b1 xi²/2 must not inc
 the printed signs of (31a)-(31c) make it grow.
 """
 import numpy as np
-import pytest
 
 from mre_control.core.absorber import hysteretic_stiffness
 from mre_control.core.controller import ControllerParams, control_step, controller_init

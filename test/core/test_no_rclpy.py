@@ -6,9 +6,9 @@ file when imported, so an import of rclpy is caught even where rclpy is not inst
 or is imported inside a ``try``.
 """
 import os
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 

@@ -3,8 +3,12 @@ import numpy as np
 import pytest
 
 from mre_control.core.absorber import hysteretic_stiffness
-from mre_control.core.observer import (HysteresisObserver, ObserverParams, observer_init,
-                                       observer_step)
+from mre_control.core.observer import (
+    HysteresisObserver,
+    ObserverParams,
+    observer_init,
+    observer_step,
+)
 from mre_control.core.params import TABLE1_MM
 from mre_sim.quarter_car import PlantState, rk4_step
 from mre_sim.roads import Sine

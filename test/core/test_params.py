@@ -13,8 +13,14 @@ import numpy as np
 import pytest
 
 from mre_control.core.errors import ParameterError
-from mre_control.core.params import (PARAMETER_SETS, PLANT_KEYS, TABLE1_LITERAL_SI,
-                                     TABLE1_MM, PlantParams, parameter_set)
+from mre_control.core.params import (
+    PARAMETER_SETS,
+    PLANT_KEYS,
+    TABLE1_LITERAL_SI,
+    TABLE1_MM,
+    PlantParams,
+    parameter_set,
+)
 
 FIELDS = [f.name for f in dataclasses.fields(PlantParams)]
 

@@ -7,14 +7,13 @@ closed form of the maximum of ``t (1 - tanh t)`` (derived in the docstring of
 """
 import math
 
-import numpy as np
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+import numpy as np
+import pytest
 
 from mre_control.core.backend import ARRAY, SCALAR
-from mre_control.core.switching import (KAPPA, lemma1_gap, singularity_distance,
-                                        switching_weight)
+from mre_control.core.switching import KAPPA, lemma1_gap, singularity_distance, switching_weight
 
 WIDTH = 0.1  # the paper's delta in (19)
 

@@ -15,7 +15,13 @@ import pytest
 from mre_control.core.absorber import active_force
 from mre_control.core.params import PlantParams
 from mre_sim.quarter_car import (
-    REST, PlantState, QuarterCar, derivatives, rk4_step, sprung_acceleration)
+    REST,
+    PlantState,
+    QuarterCar,
+    derivatives,
+    rk4_step,
+    sprung_acceleration,
+)
 from mre_sim.roads import Bump, Sine
 
 P = PlantParams()

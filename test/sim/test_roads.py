@@ -8,7 +8,17 @@ import pytest
 
 from mre_control.core.errors import ParameterError
 from mre_sim.roads import (
-    ISO_N0, Bump, Chirp, Flat, Sine, SumOfSines, iso8608, iso_gd_n0, make_road, paper_random)
+    ISO_N0,
+    Bump,
+    Chirp,
+    Flat,
+    Sine,
+    SumOfSines,
+    iso8608,
+    iso_gd_n0,
+    make_road,
+    paper_random,
+)
 
 # ISO 8608, Table 1: geometric-mean displacement PSD Gd(n0) at n0 = 0.1 cycle/m [1e-6 m^3].
 ISO_TABLE = {'A': 16, 'B': 64, 'C': 256, 'D': 1024, 'E': 4096, 'F': 16384, 'G': 65536,

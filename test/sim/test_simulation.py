@@ -7,7 +7,12 @@ import pytest
 from mre_control.core.errors import ParameterError
 from mre_control.core.params import PLANT_KEYS, PlantParams
 from mre_control.simulation import (
-    COLUMNS, config_from_settings, road_nodes, simulate, simulate_batch)
+    COLUMNS,
+    config_from_settings,
+    road_nodes,
+    simulate,
+    simulate_batch,
+)
 from mre_sim.quarter_car import REST, rk4_step
 from mre_sim.roads import Bump, Sine
 
