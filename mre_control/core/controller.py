@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
 from functools import cached_property
+import math
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -309,6 +310,12 @@ class SwitchingController:
     Parameters can be swapped between steps with :meth:`set_params`; the memory
     (estimates, weights, xi) carries over, so a strategy change does not jump the
     adaptive state.
+
+    Divergence guard: if a step yields a non-finite force or memory, or an estimate
+    reaches ``estimate_limit``, the memory is reset to its initial values, that sample
+    is served by the passive law (``passive_current``), and :attr:`resets` counts it.
+    A non-finite input is refused the same way without touching the memory
+    (:attr:`rejected_inputs`).
     """
 
     def __init__(self, params: ControllerParams, nominal: PlantParams, dt: float):
@@ -317,6 +324,8 @@ class SwitchingController:
         self.dt = dt
         self.state = controller_init(params)
         self.last: ControlOutput | None = None
+        self.resets = 0
+        self.rejected_inputs = 0
 
     def set_params(self, params: ControllerParams) -> None:
         """Swap in new (already validated) parameters; resize W^ if rbf_count changed."""
@@ -328,8 +337,29 @@ class SwitchingController:
         """Return to the initial estimates (e.g. after a detected divergence)."""
         self.state = controller_init(self.params)
 
+    def healthy(self, state: ControllerState) -> bool:
+        """Memory finite and every estimate strictly inside +-estimate_limit."""
+        lim = self.params.estimate_limit
+        values = (state.b1, state.b2, state.b3, state.eps, state.xi, *state.w)
+        return all(math.isfinite(v) and abs(v) < lim for v in values)
+
+    def _fallback(self, meas: tuple) -> ControlOutput:
+        passive = replace(self.params, strategy='passive')
+        return control_step(meas, 0.0, self.state, passive, self.nominal, self.dt)[1]
+
     def step(self, xs: float, vs: float, xu: float, vu: float, phi_hat: float) -> ControlOutput:
         """Compute the force command [N] for one sample; see :func:`control_step`."""
-        self.state, self.last = control_step((xs, vs, xu, vu), phi_hat, self.state,
-                                             self.params, self.nominal, self.dt)
+        meas = (xs, vs, xu, vu)
+        if not all(math.isfinite(v) for v in (*meas, phi_hat)):
+            self.rejected_inputs += 1
+            self.last = self._fallback(tuple(v if math.isfinite(v) else 0.0 for v in meas))
+            return self.last
+        state, out = control_step(meas, phi_hat, self.state, self.params, self.nominal,
+                                  self.dt)
+        if math.isfinite(out.force) and self.healthy(state):
+            self.state, self.last = state, out
+        else:
+            self.resets += 1
+            self.reset()
+            self.last = self._fallback(meas)
         return self.last

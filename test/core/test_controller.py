@@ -213,3 +213,32 @@ def test_with_values_coerces_and_validates():
     cp = ControllerParams().with_values(k_sliding='5', rbf_count=9.0, strategy='ann')
     assert (cp.k_sliding, cp.rbf_count, cp.strategy) == (5.0, 9, 'ann')
     assert len(cp.centres) == 9
+
+
+class TestDivergenceGuard:
+    def test_estimate_reaching_its_limit_resets_and_falls_back_to_passive(self):
+        # b1^ this close to 0 makes (31a)'s step ~ c1 S f / b1^ dt >> the limit.
+        cp = ControllerParams(strategy='adaptive', estimate_limit=1e3, b1_hat0=1e-9,
+                              passive_current=1.0)
+        ctl = SwitchingController(cp, P, DT)
+        out = ctl.step(*MEAS, 0.0)
+        assert ctl.resets == 1
+        assert ctl.state == controller_init(cp)
+        xs, vs, xu, vu = MEAS
+        assert out.force == pytest.approx(active_force(1.0, xs - xu, vs - vu, P))
+
+    def test_nan_input_is_refused_without_touching_the_memory(self):
+        ctl = SwitchingController(ControllerParams(), P, DT)
+        ctl.step(*MEAS, 0.0)
+        before = ctl.state
+        out = ctl.step(float('nan'), *MEAS[1:], 0.0)
+        assert ctl.rejected_inputs == 1 and ctl.state is before
+        assert np.isfinite(out.force)
+        out = ctl.step(*MEAS, float('inf'))
+        assert ctl.rejected_inputs == 2 and ctl.state is before
+
+    def test_healthy_steps_do_not_reset(self):
+        ctl = SwitchingController(ControllerParams(), P, DT)
+        for _ in range(100):
+            ctl.step(*MEAS, 0.3)
+        assert ctl.resets == 0 and ctl.rejected_inputs == 0
