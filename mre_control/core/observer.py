@@ -18,6 +18,7 @@ default) or ``theta' = -c6 S`` (integral, as (31f) is printed).
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 from typing import NamedTuple
 
 from .absorber import hysteretic_stiffness
@@ -145,24 +146,46 @@ def observer_step(st: ObserverState, x, v, s_new, current, dt: float, op: Observ
 
 
 class HysteresisObserver:
-    """Stateful observer (what the hysteresis_observer node holds)."""
+    """Stateful observer (what the hysteresis_observer node holds).
+
+    Divergence guard: a non-finite input is refused (estimate held, counted in
+    :attr:`rejected_inputs`); a non-finite estimate, or one beyond ten times the largest
+    hysteretic force the nominal model allows, resets the observer (:attr:`resets`).
+    """
 
     def __init__(self, params: ObserverParams, nominal: PlantParams, dt: float):
         self.params = params
         self.nominal = nominal
         self.dt = dt
         self.state = observer_init(params)
-        self.phi_hat = 0.0 if params.form == 'z' else params.state0
-        if params.form == 'z':
-            self.phi_hat = hysteretic_stiffness(0.0, nominal) * params.state0
+        self.phi_hat = self._initial_phi()
+        self.resets = 0
+        self.rejected_inputs = 0
+        bound = max(hysteretic_stiffness(i, nominal) * nominal.z_bound(i)
+                    for i in (0.0, nominal.i_max))
+        self.phi_limit = 10.0 * bound
+
+    def _initial_phi(self) -> float:
+        if self.params.form == 'z':
+            return hysteretic_stiffness(0.0, self.nominal) * self.params.state0
+        return self.params.state0
 
     def reset(self, x0: float = 0.0, v0: float = 0.0, s0: float = 0.0) -> None:
         """Forget the estimate; restart from the configured initial state."""
         self.state = observer_init(self.params, x0, v0, s0)
+        self.phi_hat = self._initial_phi()
 
     def update(self, x: float, v: float, s: float, current: float) -> float:
         """Take the new sample's deflection x [m], rate v [m/s] and S [m/s], and the
         current [A] applied since the last sample; return Phi^ [N]."""
-        self.state, self.phi_hat = observer_step(self.state, x, v, s, current, self.dt,
-                                                 self.params, self.nominal)
+        if not all(math.isfinite(a) for a in (x, v, s, current)):
+            self.rejected_inputs += 1
+            return self.phi_hat
+        state, phi_hat = observer_step(self.state, x, v, s, current, self.dt, self.params,
+                                       self.nominal)
+        if math.isfinite(phi_hat) and abs(phi_hat) <= self.phi_limit:
+            self.state, self.phi_hat = state, phi_hat
+        else:
+            self.resets += 1
+            self.reset(x, v, s)
         return self.phi_hat

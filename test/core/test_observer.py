@@ -114,3 +114,14 @@ def test_invalid_observer_params_are_refused(bad):
     from mre_control.core.errors import ParameterError
     with pytest.raises(ParameterError, match=next(iter(bad))):
         ObserverParams(**bad)
+
+
+def test_observer_refuses_non_finite_input_and_resets_on_divergence():
+    obs = HysteresisObserver(ObserverParams(), TABLE1_MM, DT)
+    obs.update(1e-4, 0.01, 0.01, 1.0)
+    held, state = obs.phi_hat, obs.state
+    assert obs.update(float('nan'), 0.0, 0.0, 1.0) == held
+    assert obs.rejected_inputs == 1 and obs.state is state
+    obs.state = obs.state._replace(estimate=1e6)        # a corrupted estimate
+    obs.update(2e-4, 0.01, 0.01, 1.0)
+    assert obs.resets == 1 and obs.phi_hat == 0.0
