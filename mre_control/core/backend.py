@@ -57,5 +57,8 @@ ARRAY = SimpleNamespace(
 
 
 def safe_denominator(x, xp=SCALAR):
-    """Return ``x`` pushed away from zero to at least :data:`TINY`, keeping its sign."""
+    """Return ``x`` pushed away from zero to at least :data:`TINY`, keeping its sign
+    (NaN stays NaN)."""
+    if xp is SCALAR:  # hot path of a single run: one comparison instead of two calls
+        return x if not abs(x) < TINY else (-TINY if x < 0.0 else TINY)
     return xp.where(abs(x) < TINY, xp.where(x < 0.0, -TINY, TINY), x)
