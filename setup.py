@@ -12,6 +12,13 @@ package_name = 'mre_control'
 # setup.cfg's script_dir / install_scripts.
 CONSOLE_SCRIPTS = [
     'mre = mre_control.cli:main',
+    'plant_simulator = mre_sim.nodes.plant_simulator:main',
+    'hysteresis_observer = mre_control.nodes.hysteresis_observer:main',
+    'switching_controller = mre_control.nodes.switching_controller:main',
+    'current_driver = mre_control.nodes.current_driver:main',
+    'bag_recorder = mre_control.nodes.bag_recorder:main',
+    'bag_replay = mre_control.nodes.bag_replay:main',
+    'live_bridge = mre_control.nodes.live_bridge:main',
 ]
 
 setup(

@@ -96,6 +96,16 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument('--repeats', type=int, default=5, help='repeats per figure (median)')
     bench.add_argument('--out', default='out/bench.json', help='JSON output file')
     bench.set_defaults(func=_bench)
+    from mre_control.cli_bag import register as _rb
+    _rb(sub)
+    from mre_control.cli_identify import register as _ri
+    _ri(sub)
+    from mre_control.cli_run import register as _rr
+    _rr(sub)
+    from mre_control.cli_param import register as _rp
+    _rp(sub)
+    from mre_control.cli_live import register as _rl
+    _rl(sub)
     return parser
 
 

@@ -85,6 +85,8 @@ def test_colcon_build(tmp_path):
 
     exe = prefix / 'lib' / PACKAGE / 'mre'  # where `ros2 run mre_control mre` looks
     assert exe.is_file()
+    for name in _console_scripts():         # every executable, e.g. switching_controller
+        assert (prefix / 'lib' / PACKAGE / name).is_file(), name
 
     site = (prefix / 'lib' / f'python{sys.version_info.major}.{sys.version_info.minor}'
             / 'site-packages')
@@ -100,3 +102,17 @@ def test_colcon_build(tmp_path):
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 0, run.stdout + run.stderr
     assert 'usage' in run.stdout.lower()
+
+    # A node executable of the install starts and answers on its parameter services.
+    node = subprocess.Popen([str(prefix / 'lib' / PACKAGE / 'switching_controller')],
+                            cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        got = subprocess.run([str(exe), 'param', 'get', '/switching_controller', 'strategy',
+                              '--timeout', '20'], cwd=tmp_path, env=env,
+                             capture_output=True, text=True, timeout=60)
+        assert got.stdout.strip() == 'String value is: proposed', got.stdout + got.stderr
+    finally:
+        node.terminate()
+        out, _ = node.communicate(timeout=20)
+    assert node.returncode == 0, out

@@ -1,0 +1,41 @@
+"""Bag tooling: rosbag2-compatible MCAP recording, repair, reading and reports.
+
+Built on the ``mcap`` library and rosbags (rosbag2 itself is not installable here); the
+bags it writes are rosbag2 Jazzy bags (metadata version 9, MCAP storage, profile ``ros2``,
+``cdr`` messages, ``ros2msg`` schemas with their dependencies embedded), readable by
+``ros2 bag``, rosbags, Foxglove and PlotJuggler.
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+import sys
+from typing import Sequence
+
+from .metadata import TopicInfo, read_metadata
+from .repair import repair_bag, scan_mcap
+from .writer import BagWriter, mcap_files
+
+__all__ = ['BagWriter', 'TopicInfo', 'mcap_files', 'read_metadata', 'record_hook',
+           'repair_bag', 'scan_mcap']
+
+
+def record_hook(bag: Path | None, out: Path, params_files: Sequence[Path] = ()
+                ) -> list[tuple[str, list[str]]]:
+    """The recorder process ``mre run`` starts with the suite: ``[(name, argv)]``.
+
+    It records the suite's topics into ``bag`` (default ``<out>/bag``; an existing bag
+    is continued in a new file), subscribed before their publishers appear so the run's
+    first sample is in the bag; ``custom_data`` names the params files of the run.
+    """
+    from . import suite
+    bag = Path(bag) if bag is not None else Path(out) / 'bag'
+    topics = ','.join(suite.TOPICS)
+    custom = ['mre.generator=mre run',
+              f'mre.params_files={os.pathsep.join(str(p) for p in params_files)}',
+              f'mre.overrides_file={Path(out) / "params_overrides.yaml"}']
+    argv = [sys.executable, '-m', 'mre_control.nodes.bag_recorder', '--ros-args',
+            '-p', f'bag_path:={bag}', '-p', f'topics:=[{topics}]',
+            '-p', 'custom_data:=[' + ','.join(json.dumps(c) for c in custom) + ']']
+    return [('bag_recorder', argv)]

@@ -1,0 +1,84 @@
+"""``mre bag info|repair`` and ``mre report``: the bag tools on the command line."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _info(args: argparse.Namespace) -> int:
+    from mre_control.bag.report import bag_info
+    print(bag_info(args.path))
+    return 0
+
+
+def _repair(args: argparse.Namespace) -> int:
+    from mre_control.bag.repair import repair_bag
+    rep = repair_bag(args.path, fix_files=not args.dry_run, keep_original=args.keep_original,
+                     write=not args.dry_run)
+    print(rep.summary())
+    if args.dry_run:
+        incomplete = any(not f.complete for f in rep.files)
+        print('dry run: nothing written' + (' (repair needed)' if rep.changed or incomplete
+                                             else ' (nothing to repair)'))
+    else:
+        print('metadata.yaml rebuilt' if rep.changed else 'nothing to repair')
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from mre_control.bag.report import report
+    table, written = report(args.bags, None if args.no_output else args.out,
+                            figures=not args.no_figures)
+    print(table)
+    figures = [str(p) for p in written if p.suffix == '.png']
+    if figures:
+        print(f'figures: {", ".join(figures)}')
+    if written:
+        print(f'results in {args.out}')
+    return 0
+
+
+def _guarded(func):
+    """Report a missing or unsuitable bag as ``mre: error: ...`` with exit code 2."""
+    def run(args: argparse.Namespace) -> int:
+        try:
+            return func(args)
+        except (FileNotFoundError, NotADirectoryError, ValueError, KeyError) as exc:
+            print(f'mre: error: {exc}', file=sys.stderr)
+            return 2
+    return run
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``bag`` and ``report`` to the ``mre`` subcommands."""
+    bag = sub.add_parser('bag', help='rosbag2/MCAP bag tools (info, repair)')
+    bsub = bag.add_subparsers(dest='bag_command', required=True)
+    info = bsub.add_parser('info', help='summary of a bag, like ros2 bag info')
+    info.add_argument('path', help='bag directory')
+    info.set_defaults(func=_guarded(_info))
+    rep = bsub.add_parser('repair', help='recover MCAP files of a killed recording and '
+                                         'rebuild metadata.yaml')
+    rep.add_argument('path', help='bag directory')
+    rep.add_argument('--keep-original', action='store_true',
+                     help='keep each rewritten file as <name>.mcap.orig')
+    rep.add_argument('--dry-run', action='store_true', help='only report, write nothing')
+    rep.set_defaults(func=_guarded(_repair))
+    report = sub.add_parser('report', help='metrics and figures of recorded runs (bags)')
+    report.add_argument('bags', nargs='+', metavar='BAG', help='bag directories')
+    report.add_argument('--out', default='out/report', help='output directory')
+    report.add_argument('--no-figures', action='store_true', help='metrics only')
+    report.add_argument('--no-output', action='store_true',
+                        help='print the table only, write nothing')
+    report.set_defaults(func=_guarded(_report))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run only the bag subcommands (``python -m mre_control.cli_bag ...``)."""
+    parser = argparse.ArgumentParser(prog='mre')
+    register(parser.add_subparsers(dest='command', required=True))
+    args = parser.parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

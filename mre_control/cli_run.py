@@ -1,0 +1,400 @@
+"""``mre run``: start the node suite, collect the run, stop it cleanly, print the metrics.
+
+The nodes of :data:`mre_control.suite.NODES` run as separate processes (or, with
+``--single-process``, all in one process on one executor), each with
+``--ros-args --params-file BASE --params-file OVERRIDES``: BASE is the package's
+config/mre_control.yaml (or ``--params``), OVERRIDES the run's command-line settings,
+written into node sections of ``OUT/params_overrides.yaml`` (a ``-p`` override is a
+``/**`` entry, which a node section of the params file would beat). A monitor node in
+this process collects every sample; at the end the run is written like `mre simulate`
+writes one (``timeseries.csv``, ``run.json``) and its metrics are printed.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+from typing import Any, Sequence
+
+from mre_control.core.controller import STRATEGIES
+from mre_control.core.errors import ParameterError
+from mre_control.simulation import SCENARIOS
+
+SINGLE_PROCESS_MODULE = 'mre_control.nodes.suite_process'
+STOP_SIGNALS = ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 2.0))
+"""How a run stops its processes: each signal, then that long [s] to exit."""
+TAIL_S = 0.5
+"""Seconds the monitor keeps collecting after the plant ends (last messages in flight)."""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``mre run`` to the ``mre`` parser."""
+    p = sub.add_parser('run', help='start the ROS 2 node suite, record, print the metrics',
+                       description=__doc__.split('\n\n')[0])
+    p.add_argument('--scenario', choices=sorted(SCENARIOS), default=None,
+                   help="road scenario (default: the params file's, bump)")
+    p.add_argument('--strategy', choices=STRATEGIES, default=None,
+                   help="control law (default: the params file's, proposed)")
+    p.add_argument('--duration', type=float, default=None,
+                   help="simulated time [s] (default: the scenario's; 0: until Ctrl-C)")
+    p.add_argument('--rate', type=float, default=None, help='control rate [Hz]')
+    p.add_argument('--lockstep', action='store_true',
+                   help='the plant waits for the current of every sample (deterministic; '
+                        'equals mre simulate sample for sample)')
+    p.add_argument('--params', default=None, metavar='FILE',
+                   help='ROS 2 params file (default: the package\'s config/mre_control.yaml)')
+    p.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
+                   help='override a parameter as in mre simulate: k_sliding=5, '
+                        'plant.ms=2.5, nominal.k0a=2e4, observer.c6=2, road.height=0.01, '
+                        'substeps=4, plant_set=table1_literal_si, watchdog_timeout=0.01')
+    rec = p.add_mutually_exclusive_group()
+    rec.add_argument('--bag', default=None, metavar='DIR', help='record a rosbag2 (MCAP) here')
+    rec.add_argument('--no-record', action='store_true', help='do not record a bag')
+    p.add_argument('--single-process', action='store_true',
+                   help='all nodes in one process on one executor')
+    p.add_argument('--out', default='out/run', help='output directory')
+    p.add_argument('--quiet', action='store_true', help='no progress display')
+    p.set_defaults(func=run_command)
+
+
+# --- settings -> params ---------------------------------------------------------------
+def _coerce_to(spec: Any, text: Any) -> Any:
+    default = spec.default
+    if isinstance(text, str):
+        if isinstance(default, bool):
+            low = text.strip().lower()
+            if low not in ('true', 'false', '1', '0'):
+                raise ParameterError(spec.name, text, 'true or false')
+            return low in ('true', '1')
+        try:
+            if isinstance(default, int):
+                return int(text)
+            if isinstance(default, float):
+                return float(text)
+        except ValueError:
+            raise ParameterError(spec.name, text, f'a {type(default).__name__}') from None
+        return text
+    if isinstance(default, float) and not isinstance(text, bool):
+        return float(text)
+    return text
+
+
+def build_overrides(args: argparse.Namespace, base: dict[str, dict[str, Any]],
+                    extra_subscribers: int = 0) -> dict[str, dict[str, Any]]:
+    """Node sections for the run's command-line settings (see :func:`suite.override_sections`)."""
+    from mre_control.core.params import parameter_set
+    from mre_control.suite import CONTROLLER, NODES, OBSERVER, PLANT, effective_params, specs_of
+    from mre_sim.nodes.road_sampler import format_options, parse_options
+
+    specs = {e.name: {s.name: s for s in specs_of(e.name)} for e in NODES}
+    out: dict[str, dict[str, Any]] = {e.name: {} for e in NODES}
+
+    def put(key: str, value: Any, nodes: Sequence[str] | None = None) -> None:
+        targets = [n for n in (nodes or specs) if key in specs[n]]
+        if not targets:
+            raise ParameterError(key, value, 'a parameter of one of the nodes '
+                                 f'({", ".join(specs)})')
+        for n in targets:
+            out[n][key] = _coerce_to(specs[n][key], value)
+
+    eff0 = effective_params([base])
+    road = parse_options(eff0[PLANT]['road'])
+    for item in args.set:
+        if '=' not in item:
+            raise ParameterError('--set', item, 'of the form key=value')
+        key, value = item.split('=', 1)
+        group, _, name = key.partition('.')
+        if group == 'road' and name:
+            road[name] = parse_options(f'{name}={value}')[name]
+        elif group == 'controller' and name:
+            put(name, value, [CONTROLLER])
+        elif group == 'observer' and name:
+            put(name, value, [OBSERVER])
+        elif group == 'plant' and name:
+            put(key, value, [PLANT])
+        elif key == 'nominal_set':
+            for field, v in parameter_set(value).as_dict().items():
+                put(f'nominal.{field}', v)
+        else:
+            put(key, value)
+    if road != parse_options(eff0[PLANT]['road']):
+        put('road', format_options(road), [PLANT])
+    if args.scenario is not None:
+        put('scenario', args.scenario, [PLANT])
+    if args.strategy is not None:
+        put('strategy', args.strategy, [CONTROLLER])
+    if args.rate is not None:
+        put('rate_hz', float(args.rate))
+    if args.lockstep:
+        put('lockstep', True)
+        # Lockstep runs as fast as the loop can: the reliable writers keep a deep
+        # history so the monitor (and a recorder) can fall behind without losing any.
+        if 'qos_depth' not in out[PLANT]:
+            put('qos_depth', 1000)
+    scenario = out[PLANT].get('scenario', eff0[PLANT]['scenario'])
+    duration = args.duration if args.duration is not None else SCENARIOS[scenario][2]
+    put('duration', float(duration), [PLANT])
+    put('min_subscribers', 4 + extra_subscribers, [PLANT])   # 3 nodes + this monitor
+    eff = effective_params([base, out])
+    if eff[CONTROLLER]['strategy'] == 'passive' and 'initial_current' not in out[PLANT]:
+        # The offline loop holds passive_current from t = 0 for the passive strategy.
+        put('initial_current', float(eff[CONTROLLER]['passive_current']), [PLANT])
+    return {n: v for n, v in out.items() if v}
+
+
+# --- processes ------------------------------------------------------------------------
+def _parent_death_signal() -> None:  # pragma: no cover - runs in the child
+    """Children get SIGTERM if `mre run` itself dies (Linux), so no node is orphaned."""
+    try:
+        import ctypes
+        ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+class Process:
+    """One child process of the run, its log file and how it ended."""
+
+    def __init__(self, name: str, argv: list[str], env: dict[str, str], log: Path):
+        self.name = name
+        self.log = log
+        self._fh = open(log, 'wb')
+        self.proc = subprocess.Popen(argv, env=env, stdout=self._fh, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, start_new_session=True,
+                                     preexec_fn=_parent_death_signal)
+        self.signalled: str | None = None
+
+    def poll(self) -> int | None:
+        return self.proc.poll()
+
+    def stop(self) -> int:
+        """SIGINT, then SIGTERM, then SIGKILL, each with a timeout; return the exit code."""
+        for sig, timeout in STOP_SIGNALS:
+            if self.proc.poll() is not None:
+                break
+            self.signalled = signal.Signals(sig).name
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                continue
+        rc = self.proc.wait()
+        self._fh.close()
+        return rc
+
+    def tail(self, lines: int = 15) -> str:
+        try:
+            return '\n'.join(self.log.read_text(errors='replace').splitlines()[-lines:])
+        except OSError:
+            return ''
+
+
+def _env(out: Path) -> dict[str, str]:
+    """Private, quiet defaults for this run (kept if already set)."""
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.setdefault('ROS_LOG_DIR', str((out / 'ros_log').resolve()))
+    env = dict(os.environ)
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+def _record_hook():
+    """The recorder's hook (the bag issue provides ``mre_control.bag.record_hook``)."""
+    try:
+        from mre_control import bag  # type: ignore[attr-defined]
+    except ImportError:
+        return None
+    return getattr(bag, 'record_hook', None)
+
+
+# --- the run --------------------------------------------------------------------------
+def run_command(args: argparse.Namespace) -> int:
+    """``mre run``: see the module doc. Exit 0 on a complete run, 1 if a node died,
+    130 when interrupted."""
+    import numpy as np
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+
+    from mre_control.cli import write_run
+    from mre_control.core.metrics import run_metrics
+    from mre_control.nodes.common import make_executor
+    from mre_control.nodes.run_monitor import RunMonitorNode
+    from mre_control.progress import progress_printer
+    from mre_control.simulation import COLUMNS, SimResult, metrics_table
+    from mre_control.suite import (
+        CONTROLLER,
+        NODES,
+        PLANT,
+        config_from_params,
+        default_params_file,
+        effective_params,
+        read_params_file,
+        write_params_file,
+    )
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    base_path = Path(args.params) if args.params else default_params_file()
+    base = read_params_file(base_path)
+    hook = _record_hook()
+    extra: list[tuple[str, list[str]]] = []
+    if hook is not None and not args.no_record:
+        extra = list(hook(bag=Path(args.bag) if args.bag else None, out=out,
+                          params_files=[base_path]) or [])
+    overrides = build_overrides(args, base, extra_subscribers=len(extra))
+    eff = effective_params([base, overrides])
+    p = eff[PLANT]
+    rate = float(p['rate_hz'])
+    steps = int(round(p['duration'] * rate))
+    config_from_params(eff, duration=p['duration'] or 1.0)   # refuse bad settings early
+    ov_path = out / 'params_overrides.yaml'
+    write_params_file(ov_path, overrides)
+    env = _env(out)
+    logs = out / 'logs'
+    logs.mkdir(exist_ok=True)
+    ros_args = ['--ros-args', '--params-file', str(base_path), '--params-file', str(ov_path)]
+    mode = 'lockstep' if p['lockstep'] else 'realtime'
+    strategy = eff[CONTROLLER]['strategy']
+    span = f'{p["duration"]:g} s' if steps else 'until Ctrl-C'
+    label = (f'run {p["scenario"]}/{strategy} {mode}'
+             f'{" single-process" if args.single_process else ""} ({span})')
+
+    stop = {'reason': None}
+
+    def on_signal(signum, _frame):
+        stop['reason'] = 'interrupted'
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    ctx = Context()
+    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    monitor = RunMonitorNode(rate, context=ctx)
+    executor = make_executor(ctx)
+    executor.add_node(monitor)
+    procs: list[Process] = []
+    codes: dict[str, int] = {}
+    died: list[str] = []
+    wall0 = time.monotonic()
+    try:
+        if args.single_process:
+            procs.append(Process('suite', [sys.executable, '-m', SINGLE_PROCESS_MODULE]
+                                 + ros_args, env, logs / 'suite.log'))
+        else:
+            for entry in NODES:
+                procs.append(Process(entry.name, [sys.executable, '-m', entry.module]
+                                     + ros_args, env, logs / f'{entry.name}.log'))
+        for name, argv in extra:
+            procs.append(Process(name, argv, env, logs / f'{name}.log'))
+        main_proc = procs[0]          # the plant (or the whole suite) ends the run
+        progress = progress_printer(label) if not args.quiet and steps else None
+        ready_deadline = time.monotonic() + float(p['startup_timeout'])
+        finished = False
+        while stop['reason'] is None:
+            # Messages arrive at several kHz: spin for a while between the (slower)
+            # process checks, so the monitor costs little CPU per message.
+            t_check = time.monotonic() + 0.05
+            while time.monotonic() < t_check:
+                executor.spin_once(timeout_sec=0.01)
+            if monitor.state_sub is None and (monitor.inputs_matched()
+                                              or time.monotonic() > ready_deadline):
+                monitor.subscribe_state()
+            if progress is not None and monitor.samples:
+                progress(min(monitor.samples, steps), steps)
+            for proc in procs:
+                rc = proc.poll()
+                if rc is None or proc.name in codes:
+                    continue
+                codes[proc.name] = rc
+                if proc is main_proc and rc == 0:
+                    finished = True
+                else:
+                    died.append(proc.name)
+            if died:
+                stop['reason'] = 'died'
+            elif finished:
+                stop['reason'] = 'finished'
+        if stop['reason'] == 'finished':
+            t_end = time.monotonic() + TAIL_S
+            while time.monotonic() < t_end:
+                executor.spin_once(timeout_sec=0.05)
+            if progress is not None:
+                progress(steps, steps)
+    finally:
+        for proc in procs:
+            if proc.name not in codes or proc.poll() is None:
+                rc = proc.stop()
+                codes[proc.name] = rc
+                if rc != 0 and proc.name not in died:
+                    died.append(proc.name)
+            else:
+                proc.stop()
+        cols, summary = monitor.columns()
+        diagnostics = dict(monitor.diagnostics)
+        executor.remove_node(monitor)
+        executor.shutdown()
+        monitor.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        for s, handler in old.items():
+            signal.signal(s, handler)
+    wall = time.monotonic() - wall0
+
+    for name in died:
+        proc = next(pr for pr in procs if pr.name == name)
+        print(f'mre run: {name} exited with code {codes.get(name)}'
+              f'{f" after {proc.signalled}" if proc.signalled else ""}; last lines of '
+              f'{proc.log}:\n{proc.tail()}', file=sys.stderr)
+    n = summary['samples']
+    if n == 0:
+        print('mre run: no samples were received (see the logs in '
+              f'{logs})', file=sys.stderr)
+        return 1 if stop['reason'] != 'interrupted' else 130
+    cfg = config_from_params(eff, duration=n / rate)
+    columns = {c: cols[c] for c in COLUMNS}
+    keys = ('t', 'xs', 'xu', 'acc_s', 'force_cmd', 'current')
+    complete = np.all([np.isfinite(columns[k]) for k in keys], axis=0)
+    metrics = run_metrics({k: v[complete] for k, v in columns.items()})
+    result = SimResult(cfg, columns, metrics)
+    write_run(result, out)
+    doc = json.loads((out / 'run.json').read_text())
+    doc['suite'] = {
+        'mode': mode, 'single_process': bool(args.single_process),
+        'executor': os.environ.get('MRE_EXECUTOR', 'events'),
+        'end': stop['reason'], 'wall_time_s': wall, 'exit_codes': codes, 'died': died,
+        'params_files': [str(base_path), str(ov_path)], 'overrides': overrides,
+        'complete_samples': int(complete.sum()), **summary,
+        'diagnostics': diagnostics,
+    }
+    (out / 'run.json').write_text(json.dumps(doc, indent=2, default=_json_default) + '\n')
+    print(metrics_table({strategy: result}))
+    print(_loop_line(summary, diagnostics, mode, n, steps))
+    print(f'results in {out}')
+    if died:
+        return 1
+    return 130 if stop['reason'] == 'interrupted' else 0
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    return str(value)
+
+
+def _loop_line(summary: dict, diagnostics: dict, mode: str, n: int, steps: int) -> str:
+    plant = diagnostics.get('plant_simulator', {})
+    what = 'round trip' if mode == 'lockstep' else 'sample -> current applied'
+    parts = [f'{n}/{steps or n} samples', f'state gaps {summary["state_gaps"]}',
+             'missing ' + ', '.join(f'{k} {v}' for k, v in summary['missing'].items() if v)
+             if any(summary['missing'].values()) else 'nothing missing']
+    if 'run_latency_p50_ms' in plant:
+        parts.append(f'{what} p50 {plant["run_latency_p50_ms"]} ms, '
+                     f'p99 {plant["run_latency_p99_ms"]} ms, max {plant["run_latency_max_ms"]} ms')
+    for key in ('timeouts', 'missed_periods', 'late_currents'):
+        if plant.get(key, '0') not in ('0', 0):
+            parts.append(f'{key} {plant[key]}')
+    return 'loop: ' + '; '.join(parts)

@@ -1,0 +1,378 @@
+"""``bag_recorder``: record topics into a rosbag2 bag with MCAP storage.
+
+Like ``ros2 bag record -a -s mcap`` (or with a topic list): raw subscriptions store the
+exact CDR bytes; each topic is subscribed with a QoS compatible with all its publishers
+(reliable only if every publisher is reliable, transient-local only if every one is, as
+rosbag2's ``adapt_request_to_offers``), and the publishers' offered QoS profiles go into
+metadata.yaml and the MCAP channel metadata. New topics are discovered every
+``discovery_period``; the suite's own topics can be subscribed before their publishers
+appear (``subscribe_early``), so a run's first samples are not lost to discovery.
+
+Drops: ``received`` counts callbacks, ``stored`` messages written; a write error counts
+as ``dropped``; DDS-level loss reported by the middleware (message-lost events) counts as
+``lost``; on the suite's fixed-rate topics (``gap_topics``) a gap in the header stamps
+counts as ``missing`` samples, which also catches what a full subscription queue
+overwrote (no middleware event reports that). All of them, per topic, go to
+/diagnostics at about 1 Hz.
+
+Crash safety: closed chunks reach the OS at once and a chunk is closed at least every
+``flush_interval`` seconds, so SIGKILL loses at most that much. Started again on the same
+``bag_path``, the recorder repairs the bag (see ``mre bag repair``) and continues it in a
+new split file. SIGINT/SIGTERM close the bag cleanly.
+"""
+from __future__ import annotations
+
+from datetime import datetime
+import importlib
+import re
+import struct
+import time
+from typing import Any, Callable
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from mre_control.bag import suite
+from mre_control.bag.schemas import full_type, qos_from_rclpy
+from mre_control.bag.writer import BagWriter
+
+_STAMP = struct.Struct('<iI')
+GAP_TOPICS = [t for t in suite.TOPICS if t != suite.DIAGNOSTICS]
+"""Fixed-rate stamped topics whose stamp gaps count as missing samples by default."""
+
+
+def _descriptor(text: str, read_only: bool = True, lo: float | None = None,
+                hi: float | None = None, integer: bool = False) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=text, read_only=read_only)
+    if lo is not None and integer:
+        d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+    elif lo is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi),
+                                                     step=0.0)]
+    return d
+
+
+def message_class(msgtype: str) -> Any:
+    """The rclpy message class of ``pkg/msg/Type``."""
+    pkg, kind, name = full_type(msgtype).split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+def request_qos(offers: list[Any], depth: int) -> QoSProfile:
+    """A subscription QoS that matches every offered profile (rosbag2's rule)."""
+    reliable = bool(offers) and all(
+        int(o.reliability) == int(ReliabilityPolicy.RELIABLE) for o in offers)
+    transient = bool(offers) and all(
+        int(o.durability) == int(DurabilityPolicy.TRANSIENT_LOCAL) for o in offers)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=(ReliabilityPolicy.RELIABLE if reliable
+                                   else ReliabilityPolicy.BEST_EFFORT),
+                      durability=(DurabilityPolicy.TRANSIENT_LOCAL if transient
+                                  else DurabilityPolicy.VOLATILE))
+
+
+class _Topic:
+    __slots__ = ('name', 'type', 'sub', 'received', 'stored', 'dropped', 'lost', 'offers',
+                 'reliable', 'registered', 'track_gaps', 'last_stamp', 'min_delta', 'gaps',
+                 'reordered')
+
+    def __init__(self, name: str, msgtype: str):
+        self.name = name
+        self.type = msgtype
+        self.sub = None
+        self.received = self.stored = self.dropped = self.lost = 0
+        self.offers: list[dict[str, Any]] = []
+        self.reliable = False
+        self.registered = False
+        self.track_gaps = False
+        self.last_stamp = -1
+        self.min_delta = 0
+        self.gaps: list[int] = []       # stamp steps longer than 1.5 the shortest seen
+        self.reordered = 0
+
+    def note_stamp(self, data: bytes) -> None:
+        """Follow the header stamp (the first field: CDR bytes 4..12, little endian)."""
+        if len(data) < 12 or data[1] != 1:
+            return
+        sec, nsec = _STAMP.unpack_from(data, 4)
+        stamp = sec * 1_000_000_000 + nsec
+        delta = stamp - self.last_stamp
+        if self.last_stamp >= 0:
+            if delta <= 0:
+                self.reordered += 1
+            else:
+                if not self.min_delta or delta < self.min_delta:
+                    self.min_delta = delta
+                if 2 * delta > 3 * self.min_delta:
+                    self.gaps.append(delta)
+        if delta > 0 or self.last_stamp < 0:
+            self.last_stamp = stamp
+
+    @property
+    def missing(self) -> int:
+        """Samples missing from a fixed-rate stamped stream (stamp gaps)."""
+        if not self.min_delta:
+            return 0
+        return sum(max(0, round(d / self.min_delta) - 1) for d in self.gaps
+                   if 2 * d > 3 * self.min_delta)
+
+
+class BagRecorder(Node):
+    """Records topics to a rosbag2/MCAP bag; see the module doc."""
+
+    def __init__(self, **kwargs: Any):
+        super().__init__('bag_recorder', **kwargs)
+        p = self._declare()
+        path = p['bag_path'] or datetime.now().strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
+        custom = {}
+        for item in p['custom_data']:
+            key, sep, value = item.partition('=')
+            if not sep:
+                raise ValueError(f'custom_data entry {item!r}: must be key=value')
+            custom[key] = value
+        self.writer = BagWriter(
+            path, compression=p['compression'], chunk_size=p['chunk_size'],
+            flush_interval=p['flush_interval'], max_bag_size=p['max_bag_size'],
+            max_bag_duration=p['max_bag_duration'], fsync=p['fsync'], custom_data=custom,
+            append=True)
+        if self.writer.repaired is not None:
+            self.get_logger().warn(
+                f'continuing an existing bag: {self.writer.repaired.summary()}')
+        self.params = p
+        self.topics: dict[str, _Topic] = {}
+        self._exclude = [re.compile(x) for x in p['exclude_regex'] if x]
+        self._include = [re.compile(x) for x in p['regex'] if x]
+        self._now: Callable[[], int] = (
+            (lambda: self.get_clock().now().nanoseconds) if p['use_sim_time'] else time.time_ns)
+        self._closed = False
+        self._diag_pub = self.create_publisher(DiagnosticArray, suite.DIAGNOSTICS, 10)
+        if p['subscribe_early']:
+            for name in p['topics']:
+                if name in suite.TOPICS:
+                    self._subscribe(name, suite.TOPICS[name][0], [], early=True)
+        self.discover()
+        self.create_timer(p['discovery_period'], self.discover)
+        self.create_timer(0.1, self.writer.tick)
+        if p['diagnostics_period'] > 0:
+            self.create_timer(p['diagnostics_period'], self.publish_diagnostics)
+        what = ', '.join(p['topics'] + [f're:{r}' for r in p['regex']]) or 'all'
+        self.get_logger().info(f'recording into {self.writer.path} '
+                               f'(compression {p["compression"]}, topics: {what})')
+
+    # -- parameters ---------------------------------------------------------------------
+    def _declare(self) -> dict[str, Any]:
+        specs = [
+            ('bag_path', '', 'Bag directory; empty: rosbag2_YYYY_MM_DD-HH_MM_SS in the '
+             'working directory. An existing bag is repaired and continued.'),
+            ('topics', Parameter.Type.STRING_ARRAY, 'Topics to record; empty: all (like '
+             'ros2 bag record -a).'),
+            ('regex', Parameter.Type.STRING_ARRAY, 'Also record topics matching any of '
+             'these regular expressions.'),
+            ('exclude_regex', Parameter.Type.STRING_ARRAY, 'Never record topics matching '
+             'any of these regular expressions.'),
+            ('include_hidden', False, 'Record hidden topics (a path element starting with '
+             '_) as well.'),
+            ('subscribe_early', True, 'Subscribe to listed suite topics at start, before '
+             'their publishers are discovered (sensor topics best effort, commands '
+             'reliable).'),
+            ('discovery_period', 0.2, 'Look for new topics and publishers every ... [s].',
+             (0.01, 60.0)),
+            ('qos_depth', 1000, 'History depth of the recording subscriptions [messages].',
+             (1, 100000)),
+            ('compression', 'none', 'MCAP chunk compression: none, zstd or lz4.'),
+            ('chunk_size', 768 * 1024, 'MCAP chunk size [bytes].', (1024, 1 << 30)),
+            ('flush_interval', 1.0, 'Close and write the open chunk at least this often '
+             '[s]: the most a SIGKILL can lose (0: only by size).', (0.0, 3600.0)),
+            ('max_bag_size', 0, 'Split the bag before a file exceeds this [bytes]; 0: '
+             'never.', (0, 1 << 62)),
+            ('max_bag_duration', 0.0, 'Split the bag when a file spans more than this '
+             '[s]; 0: never.', (0.0, 1e9)),
+            ('fsync', False, 'fsync every written chunk (survives power loss).'),
+            ('custom_data', Parameter.Type.STRING_ARRAY, 'key=value entries for '
+             'metadata.yaml custom_data.'),
+            ('diagnostics_period', 1.0, 'Publish /diagnostics every ... [s]; 0: never.',
+             (0.0, 3600.0)),
+            ('gap_topics', GAP_TOPICS, 'Fixed-rate stamped topics: a gap in their header '
+             'stamps counts as missing samples in /diagnostics.'),
+        ]
+        out: dict[str, Any] = {}
+        for spec in specs:
+            name, default, text = spec[:3]
+            rng = spec[3] if len(spec) > 3 else (None, None)
+            integer = isinstance(default, int) and not isinstance(default, bool)
+            self.declare_parameter(name, default,
+                                   _descriptor(text, True, rng[0], rng[1], integer))
+            try:
+                value = self.get_parameter(name).value
+            except ParameterUninitializedException:
+                value = None
+            out[name] = [] if value is None and isinstance(default, Parameter.Type) else value
+        if out['compression'] not in ('none', 'zstd', 'lz4'):
+            raise ValueError(f'compression={out["compression"]!r}: must be none, zstd or lz4')
+        out['use_sim_time'] = bool(self.get_parameter('use_sim_time').value)
+        return out
+
+    # -- discovery ----------------------------------------------------------------------
+    def _selected(self, name: str) -> bool:
+        if any(r.search(name) for r in self._exclude):
+            return False
+        if not self.params['include_hidden'] and any(
+                part.startswith('_') for part in name.split('/')):
+            return False
+        listed = self.params['topics']
+        if not listed and not self._include:
+            return True
+        return name in listed or any(r.search(name) for r in self._include)
+
+    def discover(self) -> None:
+        """Subscribe to new matching topics that have publishers."""
+        if self._closed:
+            return
+        for name, types in self.get_topic_names_and_types():
+            if name in self.topics or not types or not self._selected(name):
+                continue
+            infos = self.get_publishers_info_by_topic(name)
+            if infos:
+                self._subscribe(name, types[0], infos)
+
+    def _register(self, topic: _Topic) -> None:
+        """Add the topic to the bag with its publishers' offered QoS (as rosbag2, the
+        profiles known when recording starts; metadata.yaml and the MCAP channel then
+        agree, which rosbags checks)."""
+        infos = self.get_publishers_info_by_topic(topic.name)
+        topic.offers = [qos_from_rclpy(i.qos_profile) for i in infos]
+        type_hash = None
+        if infos and getattr(infos[0], 'topic_type_hash', None) is not None:
+            type_hash = str(infos[0].topic_type_hash)
+        self.writer.add_topic(topic.name, topic.type, offered_qos_profiles=topic.offers,
+                              type_description_hash=type_hash)
+        topic.registered = True
+
+    def _subscribe(self, name: str, msgtype: str, infos: list[Any], early: bool = False
+                   ) -> None:
+        try:
+            cls = message_class(msgtype)
+        except (ImportError, AttributeError, ValueError) as exc:
+            self.get_logger().warn(f'not recording {name}: type {msgtype} unknown ({exc})',
+                                   once=True)
+            return
+        depth = self.params['qos_depth']
+        if early:
+            offered = suite.TOPICS[name][1]
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                             reliability=(ReliabilityPolicy.RELIABLE
+                                          if offered['reliability'] == 'reliable'
+                                          else ReliabilityPolicy.BEST_EFFORT),
+                             durability=DurabilityPolicy.VOLATILE)
+        else:
+            qos = request_qos([i.qos_profile for i in infos], depth)
+        topic = _Topic(name, full_type(msgtype))
+        topic.reliable = qos.reliability == ReliabilityPolicy.RELIABLE
+        if not early:
+            self._register(topic)
+        writer, now, register = self.writer, self._now, self._register
+
+        topic.track_gaps = name in self.params['gap_topics']
+
+        def on_message(data: bytes, topic: _Topic = topic) -> None:
+            stamp = now()
+            topic.received += 1
+            if topic.track_gaps:
+                topic.note_stamp(data)
+            try:
+                if not topic.registered:     # first message of an early subscription
+                    register(topic)
+                writer.write(topic.name, data, stamp)
+            except Exception:  # noqa: BLE001 - count it, keep recording the rest
+                topic.dropped += 1
+                return
+            topic.stored += 1
+
+        def on_lost(status: Any, topic: _Topic = topic) -> None:
+            topic.lost = int(status.total_count)
+
+        try:
+            events = SubscriptionEventCallbacks(message_lost=on_lost)
+            topic.sub = self.create_subscription(cls, name, on_message, qos, raw=True,
+                                                 event_callbacks=events)
+        except Exception:  # noqa: BLE001 - message-lost events are optional
+            topic.sub = self.create_subscription(cls, name, on_message, qos, raw=True)
+        self.topics[name] = topic
+        self.get_logger().info(
+            f'recording {name} [{topic.type}] '
+            f'{"reliable" if topic.reliable else "best effort"}, depth {depth}'
+            f'{" (subscribed before its publishers)" if early else ""}')
+
+    # -- diagnostics --------------------------------------------------------------------
+    def stats(self) -> dict[str, dict[str, int]]:
+        """Per topic: received, stored, dropped (write errors), lost (middleware
+        message-lost events), missing (stamp gaps of a fixed-rate topic), reordered."""
+        return {n: {'received': t.received, 'stored': t.stored, 'dropped': t.dropped,
+                    'lost': t.lost, 'missing': t.missing, 'reordered': t.reordered}
+                for n, t in self.topics.items()}
+
+    def publish_diagnostics(self) -> None:
+        if self._closed:
+            return
+        values = {'bag': str(self.writer.path), 'file': str(self.writer.current_file),
+                  'topics': str(len(self.topics)),
+                  'stored': str(self.writer.message_count)}
+        totals = {'dropped': 0, 'lost': 0, 'missing': 0}
+        for name, st in self.stats().items():
+            values[f'{name} received'] = str(st['received'])
+            values[f'{name} stored'] = str(st['stored'])
+            for key in totals:
+                if st[key]:
+                    values[f'{name} {key}'] = str(st[key])
+                totals[key] += st[key]
+        values.update({k: str(v) for k, v in totals.items()})
+        level, message = DiagnosticStatus.OK, 'recording'
+        if any(totals.values()):
+            level = DiagnosticStatus.WARN
+            message = ', '.join(f'{k}={v}' for k, v in totals.items() if v)
+        status = DiagnosticStatus(level=level, name=self.get_fully_qualified_name(),
+                                  message=message, hardware_id='mre_control',
+                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(msg)
+
+    # -- shutdown -----------------------------------------------------------------------
+    def close(self) -> dict[str, Any]:
+        """Stop recording and close the bag (idempotent); return its metadata."""
+        if not self._closed:
+            self._closed = True
+            for t in self.topics.values():
+                if t.sub is not None:
+                    self.destroy_subscription(t.sub)
+                    t.sub = None
+                if not t.registered:        # subscribed early, never got a message
+                    try:
+                        self._register(t)
+                    except Exception:  # noqa: BLE001 - the context may be gone already
+                        self.writer.add_topic(t.name, t.type)
+            self.writer.close()
+            total = sum(t.stored for t in self.topics.values())
+            self.get_logger().info(f'closed {self.writer.path}: {total} messages stored')
+        return self.writer.metadata()
+
+    on_shutdown = close
+
+    def destroy_node(self) -> None:
+        self.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``bag_recorder``."""
+    from mre_control.nodes.common import run_nodes
+    return run_nodes([BagRecorder], args=args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,530 @@
+"""What every node of the suite shares: topics, QoS, parameter declaration from a spec
+table, stamp conversion, the 1 Hz diagnostics helper and the ``main()`` runner.
+
+Nothing here does control math; the nodes call :mod:`mre_control.core` for that.
+
+Choices, measured with ``mre run --duration 3 --no-record`` at 1 kHz on the 2-core
+project machine (shared with other jobs: load average 0.5-2.5 during the runs), end to
+end = sensor sample stamp -> current applied in the plant:
+
+* executor: ``rclpy.experimental.EventsExecutor`` (p50 2.5-3.5 ms, p99 11-15 ms with 4
+  processes) over SingleThreadedExecutor (``MRE_EXECUTOR=single``: p50 9-13 ms,
+  p99 29-34 ms, a third of the samples missed); in one process (``--single-process``)
+  p50 0.76-0.95 ms, p99 3.1-5.6 ms.
+* QoS: sensors best effort keep-last 10; commands reliable keep-last 10. Best-effort
+  commands (``MRE_COMMAND_RELIABILITY=best_effort``) were no faster (p50 2.75-2.95 ms,
+  p99 13-14 ms) and lost 2-4 % of the currents at the monitor, so reliable stays.
+* lockstep through 4 processes: round trip p50 1.2-1.5 ms, p99 2.6-2.8 ms.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+import threading
+import time
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from mre_control.core.errors import ParameterError
+from mre_control.nodes.specs import DEFAULT_DEPTH, ParamSpec
+
+# --- topics ---------------------------------------------------------------------------
+# Relative names: in the root namespace they resolve to /mre/...; pushing the suite into
+# a namespace (or remapping) moves all of them together. /diagnostics is global by
+# convention.
+TOPICS = {
+    'state': 'mre/state',
+    'accel': 'mre/sprung_accel',
+    'truth': 'mre/plant_truth',
+    'hysteresis': 'mre/hysteresis',
+    'force': 'mre/force_cmd',
+    'current': 'mre/current_cmd',
+    'controller_state': 'mre/controller_state',
+    'diagnostics': '/diagnostics',
+}
+STATE_NAMES = ('sprung', 'unsprung', 'road', 'mre_coil')
+"""Joint names of /mre/state: position [xs, xu, zr, 0], velocity [vs, vu, zr_dot, 0],
+effort [0, 0, 0, I_applied]."""
+TRUTH_NAMES = ('z', 'phi')
+COIL_NAMES = ('mre_coil',)
+CONTROLLER_STATE_NAMES = ('S', 'eta', 'b1_hat', 'b2_hat', 'b3_hat', 'u_a', 'u_ann', 'u_au',
+                          'xi', 'excess', 'u_c', 'u_min', 'u_max', 'eps_hat')
+"""Names of /mre/controller_state (in ``position``): the controller's output of the
+sample and its memory after the step (as `mre simulate` logs them)."""
+
+# --- QoS ------------------------------------------------------------------------------
+
+
+def sensor_qos(depth: int = DEFAULT_DEPTH) -> QoSProfile:
+    """Sensor data (state, acceleration, truth, hysteresis): best effort, keep last."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def command_qos(depth: int = DEFAULT_DEPTH) -> QoSProfile:
+    """Commands (force, current, controller state): reliable, keep last, volatile.
+
+    A reliable writer also serves best-effort readers, so a recorder or plotter may
+    subscribe either way. ``MRE_COMMAND_RELIABILITY=best_effort`` (environment, read by
+    every node of a run alike) selects best effort for comparisons.
+    """
+    kind = os.environ.get('MRE_COMMAND_RELIABILITY', 'reliable')
+    if kind not in ('reliable', 'best_effort'):
+        raise ValueError(f'MRE_COMMAND_RELIABILITY={kind!r} is invalid: must be reliable '
+                         'or best_effort')
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=(ReliabilityPolicy.RELIABLE if kind == 'reliable'
+                                   else ReliabilityPolicy.BEST_EFFORT),
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+# --- stamps ---------------------------------------------------------------------------
+def stamp_to_ns(stamp: Any) -> int:
+    """builtin_interfaces/Time -> integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def set_stamp(stamp: Any, ns: int) -> None:
+    """Write integer nanoseconds into a builtin_interfaces/Time in place."""
+    stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
+
+
+def now_ns(node: Node) -> int:
+    """The node clock's time [ns]."""
+    return node.get_clock().now().nanoseconds
+
+
+def all_finite(values: Iterable[float]) -> bool:
+    """True if every value is a finite float."""
+    try:
+        return all(math.isfinite(v) for v in values)
+    except TypeError:
+        return False
+
+
+_STATE_NAMES_LIST = list(STATE_NAMES)
+_STATE_INDEX = (0, 1, 2, 3)
+
+
+def read_state(msg: Any) -> tuple[float, float, float, float, float, float] | None:
+    """``(xs, vs, xu, vu, zr, current_applied)`` from a /mre/state JointState, or None if
+    it is malformed (missing joints, short arrays) or not finite."""
+    names = msg.name
+    if names == _STATE_NAMES_LIST:
+        i_s, i_u, i_r, i_c = _STATE_INDEX
+    else:
+        try:
+            i_s, i_u, i_r, i_c = (names.index(n) for n in STATE_NAMES)
+        except ValueError:
+            return None
+    try:
+        p, v = msg.position, msg.velocity
+        values = (p[i_s], v[i_s], p[i_u], v[i_u], p[i_r], msg.effort[i_c])
+    except IndexError:
+        return None
+    return values if all_finite(values) else None
+
+
+class StampMatcher:
+    """Pairs two input streams by sample stamp (a small buffer per stream).
+
+    ``put(i, stamp, value)`` stores input ``i`` (0 or 1) and returns both values once the
+    other input with the same stamp is there. Stamps at or before the last matched one
+    are reported as ``'repeat'`` (the same stamp: the caller answers with its cached
+    output) or ``'late'``; buffered values older than a match are discarded and counted.
+    """
+
+    def __init__(self, size: int = 32):
+        self.size = size
+        self.buffers: tuple[dict[int, Any], dict[int, Any]] = ({}, {})
+        self.last: int | None = None
+        self.unmatched = 0
+
+    def put(self, i: int, stamp: int, value: Any) -> Any:
+        if self.last is not None and stamp <= self.last:
+            return 'repeat' if stamp == self.last else 'late'
+        mine, other = self.buffers[i], self.buffers[1 - i]
+        if stamp in other:
+            pair = (value, other.pop(stamp)) if i == 0 else (other.pop(stamp), value)
+            self.last = stamp
+            for buf in self.buffers:
+                for old in [s for s in buf if s < stamp]:
+                    del buf[old]
+                    self.unmatched += 1
+            return pair
+        mine[stamp] = value
+        if len(mine) > self.size:
+            del mine[min(mine)]
+            self.unmatched += 1
+        return None
+
+
+# --- parameters -----------------------------------------------------------------------
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """The ROS descriptor of a spec: description (with the allowed strings), range,
+    read-only flag."""
+    text = spec.description
+    if spec.choices:
+        text += f' One of: {", ".join(repr(c) for c in spec.choices)}.'
+    d = ParameterDescriptor(name=spec.name, description=text, read_only=spec.read_only)
+    if isinstance(spec.default, bool):
+        return d
+    if isinstance(spec.default, int) and spec.lo is not None:
+        d.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi),
+                                        step=1)]
+    elif isinstance(spec.default, float) and spec.lo is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.lo),
+                                                     to_value=float(spec.hi), step=0.0)]
+    if spec.choices:
+        d.additional_constraints = f'one of {list(spec.choices)}'
+    return d
+
+
+def declare_specs(node: Node, specs: Sequence[ParamSpec]) -> dict[str, Any]:
+    """Declare every spec on ``node``; return ``{name: value}`` after overrides.
+
+    rclpy checks type, range and read-only on every later set; cross-field rules are the
+    node's on-set callback's job (see :func:`overlay`).
+    """
+    node.declare_parameters('', [(s.name, s.default, descriptor(s)) for s in specs])
+    values = {s.name: node.get_parameter(s.name).value for s in specs}
+    for s in specs:
+        if s.choices and values[s.name] not in s.choices:
+            raise ParameterError(s.name, values[s.name], f'one of {list(s.choices)}')
+    return values
+
+
+def overlay(current: Mapping[str, Any], params: Sequence[Any],
+            specs: Mapping[str, ParamSpec]) -> dict[str, Any]:
+    """The node's parameter values with the incoming ``rclpy.parameter.Parameter`` list
+    applied (what the on-set callback validates as one candidate)."""
+    out = dict(current)
+    for p in params:
+        spec = specs.get(p.name)
+        if spec is not None and spec.choices and p.value not in spec.choices:
+            raise ParameterError(p.name, p.value, f'one of {list(spec.choices)}')
+        out[p.name] = p.value
+    return out
+
+
+def group(values: Mapping[str, Any], prefix: str) -> dict[str, Any]:
+    """``{'nominal.ms': 2.0, ...}`` -> ``{'ms': 2.0, ...}`` for ``prefix='nominal'``."""
+    dot = prefix + '.'
+    return {k[len(dot):]: v for k, v in values.items() if k.startswith(dot)}
+
+
+def refused(exc: Exception) -> SetParametersResult:
+    """The result of a refused set: the core's ParameterError text as the reason."""
+    return SetParametersResult(successful=False, reason=str(exc))
+
+
+ACCEPTED = SetParametersResult(successful=True)
+
+
+# --- diagnostics ----------------------------------------------------------------------
+_HIST_LO_NS = 1_000.0          # 1 us
+_HIST_PER_DECADE = 100         # bins per decade: quantiles within 2.3 %
+_HIST_BINS = 7 * _HIST_PER_DECADE   # 1 us .. 10 s
+
+
+def _hist_bin(ns: int) -> int:
+    if ns <= _HIST_LO_NS:
+        return 0
+    return min(int(math.log10(ns / _HIST_LO_NS) * _HIST_PER_DECADE) + 1, _HIST_BINS)
+
+
+class LoopStats:
+    """Per-node loop statistics over a diagnostics window.
+
+    ``sample(stamp_ns, latency_ns)`` for every accepted input sample: achieved rate,
+    latency (receive time - sample stamp), dropped samples (stamp gaps of more than one
+    period). Counters: ``late`` (arrived after a newer sample was processed),
+    ``rejected`` (malformed or non-finite), and any extra named counters.
+    """
+
+    def __init__(self, dt_ns: int, latency: bool = True):
+        self.dt_ns = max(int(dt_ns), 1)
+        self.latency = latency      # False: stamps are not wall time (lockstep)
+        self.totals: dict[str, int] = {'samples': 0, 'dropped': 0, 'late': 0, 'rejected': 0}
+        self._latency: list[int] = []
+        self._compute: list[int] = []
+        self._window_samples = 0
+        self._window_start = time.monotonic()
+        self._last_stamp: int | None = None
+        self._hist = [0] * (_HIST_BINS + 1)    # run-long latency histogram
+        self._run_max = -(1 << 62)
+
+    def count(self, name: str, n: int = 1) -> None:
+        """Add ``n`` to a counter (created on first use)."""
+        self.totals[name] = self.totals.get(name, 0) + n
+
+    def sample(self, stamp_ns: int, latency_ns: int, compute_ns: int | None = None) -> None:
+        """Record one processed sample: its stamp, its latency [ns] (normally receive
+        time - stamp) and optionally the callback's compute time [ns]."""
+        self.totals['samples'] += 1
+        self._window_samples += 1
+        if self._last_stamp is not None:
+            gap = stamp_ns - self._last_stamp
+            if gap > self.dt_ns + self.dt_ns // 2:
+                self.totals['dropped'] += int(round(gap / self.dt_ns)) - 1
+        self._last_stamp = stamp_ns
+        if self.latency:
+            self._latency.append(latency_ns)
+            self._hist[_hist_bin(latency_ns)] += 1
+            if latency_ns > self._run_max:
+                self._run_max = latency_ns
+        if compute_ns is not None:
+            self._compute.append(compute_ns)
+
+    @staticmethod
+    def _percentiles(values: list[int]) -> tuple[float, float, float]:
+        if not values:
+            return (math.nan, math.nan, math.nan)
+        s = sorted(values)
+        pick = lambda q: s[min(len(s) - 1, int(q * (len(s) - 1) + 0.5))]  # noqa: E731
+        return (pick(0.5), pick(0.99), s[-1])
+
+    def _hist_quantile(self, q: float) -> float:
+        """Quantile [ns] of the run's latencies from the histogram (upper bin edge,
+        within 1/_HIST_PER_DECADE of a decade)."""
+        target = q * sum(self._hist)
+        seen = 0
+        for i, n in enumerate(self._hist):
+            seen += n
+            if n and seen >= target:
+                return _HIST_LO_NS * 10.0 ** (i / _HIST_PER_DECADE) if i else 0.0
+        return math.nan
+
+    def window(self) -> dict[str, Any]:
+        """Statistics since the last call, then reset the window (totals stay)."""
+        now = time.monotonic()
+        span = max(now - self._window_start, 1e-9)
+        lat = self._percentiles(self._latency)
+        comp = self._percentiles(self._compute)
+        out: dict[str, Any] = {'rate_hz': self._window_samples / span}
+        if self.latency:
+            out.update({'latency_p50_ms': lat[0] / 1e6, 'latency_p99_ms': lat[1] / 1e6,
+                        'latency_max_ms': lat[2] / 1e6})
+        if self.latency and self.totals['samples']:
+            out.update({'run_latency_p50_ms': self._hist_quantile(0.5) / 1e6,
+                        'run_latency_p99_ms': self._hist_quantile(0.99) / 1e6,
+                        'run_latency_max_ms': self._run_max / 1e6})
+        if self._compute:
+            out.update({'compute_p50_us': comp[0] / 1e3, 'compute_p99_us': comp[1] / 1e3,
+                        'compute_max_us': comp[2] / 1e3})
+        out.update(self.totals)
+        self._latency.clear()
+        self._compute.clear()
+        self._window_samples = 0
+        self._window_start = now
+        return out
+
+
+class Diagnostics:
+    """Publishes one DiagnosticStatus for ``node`` on /diagnostics every ``period`` s.
+
+    ``extra()`` may return more key/values (e.g. the plant's timeouts); ``level()`` may
+    return a DiagnosticStatus level byte and a message.
+    """
+
+    def __init__(self, node: Node, stats: LoopStats, period: float = 1.0,
+                 extra: Callable[[], Mapping[str, Any]] | None = None,
+                 level: Callable[[Mapping[str, Any]], tuple[bytes, str]] | None = None):
+        self.node = node
+        self.stats = stats
+        self.extra = extra
+        self.level = level
+        self.last: dict[str, Any] = {}
+        self.pub = node.create_publisher(DiagnosticArray, TOPICS['diagnostics'], 10)
+        self.timer = node.create_timer(period, self.publish)
+
+    def publish(self) -> None:
+        values = self.stats.window()
+        if self.extra is not None:
+            values.update(self.extra())
+        self.last = values
+        level, message = (self.level(values) if self.level is not None
+                          else (DiagnosticStatus.OK, 'ok'))
+        status = DiagnosticStatus(level=level, name=self.node.get_fully_qualified_name(),
+                                  message=message, hardware_id='mre_control')
+        status.values = [KeyValue(key=k, value=_fmt(v)) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        self.pub.publish(msg)
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return 'nan' if math.isnan(v) else f'{v:.6g}'
+    return str(v)
+
+
+def default_level(values: Mapping[str, Any]) -> tuple[bytes, str]:
+    """WARN when samples were dropped, late or rejected in total, else OK."""
+    bad = {k: values.get(k, 0) for k in ('dropped', 'late', 'rejected') if values.get(k, 0)}
+    if bad:
+        return DiagnosticStatus.WARN, ', '.join(f'{k}={v}' for k, v in bad.items())
+    return DiagnosticStatus.OK, 'ok'
+
+
+# --- start-up ordering ----------------------------------------------------------------
+class WhenMatched:
+    """Call ``ready()`` once every publisher in ``publishers`` has a matched subscription.
+
+    Each node of the control path creates its input subscriptions only once its output
+    is matched downstream; the plant waits for its state subscribers. So when the plant
+    sees them all, every link of the loop is matched, and the first samples are not
+    lost to discovery (which took up to 2.5 s here).
+    """
+
+    def __init__(self, node: Node, publishers: Sequence[Any], ready: Callable[[], None],
+                 period: float = 0.02):
+        self.node = node
+        self.publishers = list(publishers)
+        self.ready = ready
+        self.done = False
+        self.timer = node.create_timer(period, self._check)
+
+    def _check(self) -> None:
+        if self.done:
+            return
+        if all(p.get_subscription_count() > 0 for p in self.publishers):
+            self.done = True
+            self.timer.cancel()      # (not destroyed from inside its own callback)
+            self.ready()
+
+
+# --- executor and main() --------------------------------------------------------------
+EXECUTORS = ('events', 'single')
+EXIT_GRACE = 5.0
+"""Seconds a stopping node may spend cleaning up before it exits regardless."""
+
+
+def make_executor(context=None, kind: str | None = None):
+    """The suite's executor: ``rclpy.experimental.EventsExecutor`` by default (measured
+    about a third of the CPU of SingleThreadedExecutor at 1 kHz, see docs); the
+    environment variable ``MRE_EXECUTOR=single`` selects SingleThreadedExecutor for
+    comparisons."""
+    kind = kind or os.environ.get('MRE_EXECUTOR', 'events')
+    if kind not in EXECUTORS:
+        raise ValueError(f'MRE_EXECUTOR={kind!r} is invalid: must be one of {EXECUTORS}')
+    if kind == 'single':
+        return SingleThreadedExecutor(context=context)
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor(context=context)
+
+
+def spin_nodes(executor, nodes: Sequence[Node], context=None,
+               should_stop: Callable[[], bool] | None = None,
+               timeout_sec: float = 0.1) -> None:
+    """Drive ``executor`` with ``spin_once`` until the context shuts down, a node sets
+    ``finished`` or ``should_stop()`` is true.
+
+    ``executor.spin()`` of the EventsExecutor in this build never returned to Python
+    (timers stalled, SIGINT/SIGTERM were ignored), so the loop hands control back at
+    least every ``timeout_sec``.
+    """
+    ok = (lambda: context.ok()) if context is not None else rclpy.ok
+    while ok():
+        if any(getattr(n, 'finished', False) for n in nodes):
+            return
+        if should_stop is not None and should_stop():
+            return
+        executor.spin_once(timeout_sec=timeout_sec)
+
+
+def _stopping(wait: float = 1.0) -> bool:
+    """True if the default context is shutting down (rclpy's signal handling shuts it
+    down from another thread, a moment after the signal): wait up to ``wait`` s."""
+    deadline = time.monotonic() + wait
+    while rclpy.ok():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None
+              ) -> int:
+    """``main()`` of the suite's executables: init, build the nodes, spin them on one
+    executor, shut down cleanly; return the exit code.
+
+    rclpy's signal handlers (installed by ``rclpy.init``) turn SIGINT and SIGTERM into a
+    context shutdown, which ends the spin loop; KeyboardInterrupt is caught as well.
+    A node that cannot start (an invalid parameter) exits with code 2 and the reason.
+    """
+    try:                # `kill -USR1 <pid>` prints every thread's stack (a hung node)
+        import faulthandler
+        import signal
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
+    except (AttributeError, ValueError, RuntimeError):
+        pass
+    rclpy.init(args=args)
+    nodes: list[Node] = []
+    executor = None
+    code = 0
+    try:
+        try:
+            for factory in factories:
+                nodes.append(factory())
+        except (ParameterError, ParameterException, ValueError) as exc:
+            print(f'error: {exc}', file=sys.stderr)
+            code = 2
+            return code
+        except Exception:  # noqa: BLE001
+            if not _stopping():
+                raise
+            return code         # SIGINT/SIGTERM while starting: a clean stop
+        executor = make_executor()
+        for node in nodes:
+            executor.add_node(node)
+        try:
+            spin_nodes(executor, nodes)
+        except Exception:  # noqa: BLE001
+            # A signal shuts the context down while a callback may be publishing
+            # ("publisher's context is invalid"), or the executor may trip over the
+            # signal's guard condition: that is a clean stop; anything else is a bug.
+            if not _stopping():
+                raise
+        code = max([int(getattr(n, 'exit_code', 0)) for n in nodes] or [0])
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 0
+    finally:
+        # Each step on its own: a second Ctrl-C (KeyboardInterrupt) or a step failing on
+        # the shut-down context must not skip the others or turn a clean stop into a
+        # traceback. Nodes leave the executor before it shuts down and before they are
+        # destroyed (destroy_node waits until no executor uses the node: it hung once in
+        # ~60 stops when an EventsExecutor still held it). And if cleaning up takes longer
+        # than EXIT_GRACE all the same, the process exits anyway: a node that does not
+        # stop on a signal would leave the coil uncontrolled.
+        guard = threading.Timer(EXIT_GRACE, lambda: os._exit(code))
+        guard.daemon = True
+        guard.start()
+        steps = [getattr(n, 'on_shutdown', None) for n in nodes]
+        if executor is not None:
+            steps += [lambda n=n: executor.remove_node(n) for n in nodes]
+            steps.append(executor.shutdown)
+        steps += [n.destroy_node for n in nodes] + [rclpy.try_shutdown]
+        for step in steps:
+            if step is None:
+                continue
+            try:
+                step()
+            except (Exception, KeyboardInterrupt):  # noqa: BLE001 - shutting down anyway
+                pass
+        guard.cancel()
+    return code

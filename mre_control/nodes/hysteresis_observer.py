@@ -1,0 +1,139 @@
+"""hysteresis_observer: the hysteresis observer (21)/(31f)
+(:class:`mre_control.core.observer.HysteresisObserver`) as a ROS node.
+
+Takes ``/mre/state`` sample k (deflection ``xs - xu``, rate ``vs - vu``,
+``S = vs + lam xs``, and the coil current applied over the period that ended at the
+sample, which the plant carries in ``effort[3]``), publishes Phi^_k [N] on
+``/mre/hysteresis`` (WrenchStamped ``force.z``) with the sample's stamp.
+"""
+from __future__ import annotations
+
+from dataclasses import fields
+import time
+from typing import Any, Sequence
+
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+from mre_control.core.absorber import hysteretic_stiffness
+from mre_control.core.errors import ParameterError
+from mre_control.core.observer import HysteresisObserver, ObserverParams
+from mre_control.core.params import PlantParams
+from mre_control.nodes.common import (
+    ACCEPTED,
+    TOPICS,
+    Diagnostics,
+    LoopStats,
+    WhenMatched,
+    declare_specs,
+    default_level,
+    group,
+    now_ns,
+    overlay,
+    read_state,
+    refused,
+    run_nodes,
+    sensor_qos,
+    set_stamp,
+    stamp_to_ns,
+)
+from mre_control.nodes.specs import observer_specs
+
+OBSERVER_FIELDS = tuple(f.name for f in fields(ObserverParams))
+RESTART_GAP_S = 1.0
+"""A stamp gap longer than this [s] (a new run) restarts the observer from its initial
+state, as at the first sample."""
+
+
+def observer_params(values: dict[str, Any]) -> ObserverParams:
+    """ObserverParams from the node's parameter values (validated by the core)."""
+    return ObserverParams(**{k: values[k] for k in OBSERVER_FIELDS})
+
+
+class HysteresisObserverNode(Node):
+    """Thin wrapper: state message -> ``HysteresisObserver.update`` -> Phi^ message."""
+
+    def __init__(self, **kwargs: Any):
+        super().__init__('hysteresis_observer', **kwargs)
+        self.specs = {s.name: s for s in observer_specs()}
+        self.values = declare_specs(self, list(self.specs.values()))
+        v = self.values
+        self.dt = 1.0 / v['rate_hz']
+        self.dt_ns = int(round(1e9 / v['rate_hz']))
+        self.core = HysteresisObserver(observer_params(v), PlantParams(**group(v, 'nominal')),
+                                       self.dt)
+        depth = int(v['qos_depth'])
+        self.pub = self.create_publisher(WrenchStamped, TOPICS['hysteresis'], sensor_qos(depth))
+        self._out = WrenchStamped()
+        self._out.header.frame_id = 'mre_absorber'
+        self.last_stamp: int | None = None
+        self.stats = LoopStats(self.dt_ns, latency=not v['lockstep'])
+        self.diagnostics = Diagnostics(self, self.stats, level=default_level)
+        self.state_sub = None
+        self._gate = WhenMatched(self, [self.pub], self._subscribe)
+        self.add_on_set_parameters_callback(self._on_set)
+
+    def _subscribe(self) -> None:
+        self.state_sub = self.create_subscription(
+            JointState, TOPICS['state'], self._on_state, sensor_qos(int(self.values['qos_depth'])))
+
+    def _on_set(self, params: Sequence[Parameter]) -> SetParametersResult:
+        try:
+            cand = overlay(self.values, params, self.specs)
+            op = observer_params(cand)
+            nominal = PlantParams(**group(cand, 'nominal'))
+        except (ParameterError, TypeError, ValueError) as exc:
+            return refused(exc)
+        self.values = cand
+        self.core.params = op          # memory (estimate, last sample) carries over
+        self.core.nominal = nominal
+        return ACCEPTED
+
+    def _on_state(self, msg: JointState) -> None:
+        recv = now_ns(self)
+        t_start = time.perf_counter_ns()
+        sample = read_state(msg)
+        if sample is None:
+            self.stats.count('rejected')
+            return
+        stamp = stamp_to_ns(msg.header.stamp)
+        last = self.last_stamp
+        if last is not None and stamp <= last:
+            if stamp == last:
+                self.stats.count('repeats')
+                self.pub.publish(self._out)      # a re-sent sample: answer it again
+            else:
+                self.stats.count('late')
+            return
+        xs, vs, xu, vu, _, current = sample
+        x = xs - xu
+        v = vs - vu
+        s = vs + self.core.params.lam * xs
+        if last is None or stamp - last > RESTART_GAP_S * 1e9:
+            op = self.core.params
+            self.core.reset(x, v, s)
+            self.core.phi_hat = (hysteretic_stiffness(current, self.core.nominal) * op.state0
+                                 if op.form == 'z' else op.state0)
+            phi_hat = self.core.phi_hat
+        else:
+            # Normally one period; after lost samples the observer spans the whole gap.
+            self.core.dt = max(1, round((stamp - last) / self.dt_ns)) * self.dt
+            phi_hat = self.core.update(x, v, s, current)
+        self.last_stamp = stamp
+        out = self._out
+        set_stamp(out.header.stamp, stamp)
+        out.wrench.force.z = float(phi_hat)
+        self.pub.publish(out)
+        self.stats.sample(stamp, recv - stamp, time.perf_counter_ns() - t_start)
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Entry point of the ``hysteresis_observer`` executable."""
+    return run_nodes([HysteresisObserverNode], args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,235 @@
+"""The parameter tables of the suite's nodes: name, default, description with units,
+range, read-only. Defaults come from the core's dataclasses, so a node's parameters and
+``mre simulate`` start from the same numbers; ``config/mre_control.yaml`` is generated
+from these tables (``python -m mre_control.suite --write``).
+
+ROS ranges are the coarse, per-parameter limits rclpy enforces before any callback;
+the core's dataclasses then validate the cross-field rules (``alpha(I)`` in (0, 1) at
+both ends of the current range, ``passive_current <= i_max``, ...) in each node's
+on-set-parameters callback.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Any
+
+from mre_control.core.controller import AUX_MODES, STRATEGIES, UPDATE_SIGNS, ControllerParams
+from mre_control.core.observer import CORRECTIONS, OBSERVER_FORMS, ObserverParams
+from mre_control.core.params import PARAMETER_SETS, PlantParams
+from mre_control.simulation import SCENARIOS
+
+BIG = 1e9
+DEFAULT_DEPTH = 10
+"""History depth of every topic [messages]."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One declared ROS parameter: name, default (its type is the parameter's type),
+    description with units, inclusive range, allowed strings, read-only flag."""
+
+    name: str
+    default: Any
+    description: str
+    lo: float | None = None
+    hi: float | None = None
+    choices: tuple[str, ...] = ()
+    read_only: bool = False
+
+
+# field -> (description with units, lo, hi)
+_PLANT_FIELDS: dict[str, tuple[str, float, float]] = {
+    'ms': ('sprung mass [kg]', 1e-3, 1e5),
+    'mu': ('unsprung mass [kg]', 1e-3, 1e5),
+    'ks': ('suspension spring stiffness [N/m]', 0.0, BIG),
+    'cs': ('suspension damping [N s/m]', 0.0, 1e7),
+    'kt': ('tyre stiffness (the paper\'s k_u) [N/m]', 0.0, BIG),
+    'k0a': ('MRE stiffness k0 at 0 A (3a) [N/m]', 0.0, BIG),
+    'k0b': ('slope of the MRE stiffness k0 with current (3a) [N/(m A)]', -BIG, BIG),
+    'c0a': ('MRE viscous damping c0 at 0 A (3b) [N s/m]', 0.0, 1e7),
+    'c0b': ('slope of the MRE damping c0 with current (3b) [N s/(m A)]', -1e7, 1e7),
+    'alpha_a': ('linearity ratio alpha at 0 A (3c) [-], alpha(I) in (0, 1)', 0.0, 1.0),
+    'alpha_b': ('slope of alpha with current (3c) [1/A]', -1.0, 1.0),
+    'A_a': ('Bouc-Wen gain A at 0 A (3d) [-]', 0.0, 1e4),
+    'A_b': ('slope of the Bouc-Wen gain A with current (3d) [1/A]', -1e4, 1e4),
+    'beta_a': ('Bouc-Wen shape beta at 0 A (3e) [1/m]', 0.0, BIG),
+    'beta_b': ('slope of beta with current (3e) [1/(m A)]', -BIG, BIG),
+    'gamma_a': ('Bouc-Wen shape gamma at 0 A (3f) [1/m]', -BIG, BIG),
+    'gamma_b': ('slope of gamma with current (3f) [1/(m A)]', -BIG, BIG),
+    'i_max': ('largest coil current of the model [A]', 0.0, 100.0),
+}
+
+_CONTROLLER_FIELDS: dict[str, tuple[str, float | None, float | None]] = {
+    'strategy': ('Control law. Switch live: the adaptive memory carries over.', None, None),
+    'lam': ('Slope lambda of the sliding variable S = vs + lambda xs (11) [1/s]; must equal '
+            'the observer\'s lam.', 0.0, 1e4),
+    'k_sliding': ('Gain k of the adaptive law (24) [1/s].', 0.0, 1e6),
+    'k_sliding_ann': ('Gain k of the RBF law (25) [N s/m].', 0.0, 1e7),
+    'c1': ('Adaptation gain of b1^ (31a) [s^2/(kg^2 m^2)].', 0.0, 1e6),
+    'c2': ('Adaptation gain of b2^ (31b) [1/(m^2 s^2)].', 0.0, 1e6),
+    'c3': ('Adaptation gain of b3^ (31c) [1/m^2].', 0.0, 1e6),
+    'c4': ('Adaptation gain of the RBF weights W^ (31d) [N/m].', 0.0, 1e6),
+    'c5': ('Adaptation gain of the RBF bias eps^ (31e) [N/m].', 0.0, 1e6),
+    'switch_width': ('Width delta of the switching weight eta (19) [-] (b of (19) mixes '
+                     'the units of b1^, 1/b2^, 1/b3^).', 0.0, 1e6),
+    'k_aux': ('Gain k_lambda of the auxiliary anti-saturation state (28) [1/s].', 0.0, 1e6),
+    'eps_aux': ('epsilon of the auxiliary state (28) [N].', 0.0, 1e6),
+    'mu_aux': ('Dead zone mu of the auxiliary state (28) [N].', 0.0, 1e6),
+    'aux_mode': ('Auxiliary state: derived (default), paper (28 as printed) or off.',
+                 None, None),
+    'update_signs': ('Signs of the update laws (31a)-(31c): derived (from (32)) or printed.',
+                     None, None),
+    'rbf_count': ('Number of Gaussian RBF neurons [-] (structural).', 1, 1000),
+    'rbf_span': ('Half-range of the RBF centres over S [m/s].', 0.0, 1e3),
+    'rbf_width': ('Width of each Gaussian RBF over S [m/s].', 0.0, 1e3),
+    'b1_hat0': ('Initial estimate of b1 = 1/ms [1/kg] (initial condition).', -BIG, BIG),
+    'b2_hat0': ('Initial estimate of b2 [1/s^2] (initial condition).', -BIG, BIG),
+    'b3_hat0': ('Initial estimate of b3 [1/s] (initial condition).', -BIG, BIG),
+    'eps_hat0': ('Initial RBF bias eps^ [N] (initial condition).', -BIG, BIG),
+    'xi0': ('Initial auxiliary state xi [N] (initial condition).', -BIG, BIG),
+    'estimate_limit': ('Numerical guard: estimates are kept within +-estimate_limit '
+                       '[units of each estimate].', 0.0, 1e15),
+    'passive_current': ('Coil current of the passive strategy [A], in [0, i_max].',
+                        0.0, 100.0),
+    'c_sky': ('Skyhook damping gain [N s/m].', 0.0, 1e8),
+    'c_ground': ('Groundhook damping gain [N s/m].', 0.0, 1e8),
+    'i_max': ('Current limit the feasible force set and the inverse model use [A].',
+              0.0, 100.0),
+}
+_CONTROLLER_CHOICES = {'strategy': STRATEGIES, 'aux_mode': AUX_MODES,
+                       'update_signs': UPDATE_SIGNS}
+# Initial conditions and sizes: they only act at start-up, so they are read-only.
+_CONTROLLER_READ_ONLY = {'rbf_count', 'b1_hat0', 'b2_hat0', 'b3_hat0', 'eps_hat0', 'xi0'}
+
+_OBSERVER_FIELDS: dict[str, tuple[str, float | None, float | None]] = {
+    'lam': ('Slope lambda of S = vs + lambda xs (11) [1/s]; must equal the controller\'s '
+            'lam.', 0.0, 1e4),
+    'c6': ('Correction gain c6 (31f) [N/m]: theta = -c6 S enters dPhi^/dt.', 0.0, BIG),
+    'form': ('Observed state: z (Phi^ = (1-alpha(I)) k0(I) z^, default) or phi (21 as '
+             'printed) (structural).', None, None),
+    'correction': ('Correction term: static (theta = -c6 S) or integral (theta\' = -c6 S).',
+                   None, None),
+    'state0': ('Initial estimate: z^(0) [m] for form z, Phi^(0) [N] for form phi '
+               '(initial condition).', -BIG, BIG),
+}
+_OBSERVER_CHOICES = {'form': OBSERVER_FORMS, 'correction': CORRECTIONS}
+_OBSERVER_READ_ONLY = {'form', 'state0'}
+
+
+def _spec(name: str, default, text: str, lo=None, hi=None, choices=(), read_only=False):
+    return ParamSpec(name, default, text, lo, hi, tuple(choices), read_only)
+
+
+def plant_field_specs(prefix: str, what: str) -> list[ParamSpec]:
+    """One spec per PlantParams field, named ``<prefix>.<field>``."""
+    base = PlantParams()
+    return [_spec(f'{prefix}.{f.name}', float(getattr(base, f.name)),
+                  f'{what}: {_PLANT_FIELDS[f.name][0]}.', _PLANT_FIELDS[f.name][1],
+                  _PLANT_FIELDS[f.name][2]) for f in fields(PlantParams)]
+
+
+def common_specs() -> list[ParamSpec]:
+    """Parameters every node of the suite declares."""
+    return [
+        _spec('rate_hz', 1000.0, 'Control rate [Hz]: the plant\'s sample rate and the '
+              'period of every discrete update (structural).', 1.0, 1e5, read_only=True),
+        _spec('qos_depth', DEFAULT_DEPTH, 'History depth of every topic [messages] '
+              '(structural).', 1, 1000, read_only=True),
+        lockstep_spec(),
+    ]
+
+
+def controller_specs() -> list[ParamSpec]:
+    """switching_controller: every ControllerParams field and the nominal model."""
+    base = ControllerParams()
+    out = common_specs()
+    for f in fields(ControllerParams):
+        text, lo, hi = _CONTROLLER_FIELDS[f.name]
+        value = getattr(base, f.name)
+        value = value if isinstance(value, (str, int)) else float(value)
+        out.append(_spec(f.name, value, text, lo, hi, _CONTROLLER_CHOICES.get(f.name, ()),
+                         f.name in _CONTROLLER_READ_ONLY))
+    return out + plant_field_specs('nominal', 'Controller\'s nominal model')
+
+
+def observer_specs() -> list[ParamSpec]:
+    """hysteresis_observer: every ObserverParams field and the nominal model."""
+    base = ObserverParams()
+    out = common_specs()
+    for f in fields(ObserverParams):
+        text, lo, hi = _OBSERVER_FIELDS[f.name]
+        value = getattr(base, f.name)
+        value = value if isinstance(value, str) else float(value)
+        out.append(_spec(f.name, value, text, lo, hi, _OBSERVER_CHOICES.get(f.name, ()),
+                         f.name in _OBSERVER_READ_ONLY))
+    return out + plant_field_specs('nominal', 'Controller\'s nominal model')
+
+
+def lockstep_spec() -> ParamSpec:
+    return _spec('lockstep', False, 'Lockstep mode: the plant steps only when the current '
+                 'of the last sample has arrived. Stamps are then simulated time, so the '
+                 'nodes report no wall-clock latency (the plant reports the round trip) and '
+                 'the driver\'s watchdog is off (the plant\'s lockstep_timeout takes its '
+                 'place) (structural).', read_only=True)
+
+
+def driver_specs() -> list[ParamSpec]:
+    """current_driver: the nominal model, the current limit, the watchdog."""
+    return common_specs() + [
+        _spec('i_max', float(ControllerParams().i_max), _CONTROLLER_FIELDS['i_max'][0],
+              0.0, 100.0),
+        _spec('watchdog_timeout', 0.005, 'Watchdog [s]: with no force command for this '
+              'long while samples keep arriving, the driver commands failsafe_current '
+              '(default 5 control periods at 1 kHz; 0 disables).', 0.0, 10.0),
+        _spec('failsafe_current', 0.0, 'Current commanded when the watchdog trips [A], in '
+              '[0, i_max]. 0 A de-energises the coil: the MRE\'s softest passive state, '
+              'which needs no power and no working controller.', 0.0, 100.0),
+    ] + plant_field_specs('nominal', 'Controller\'s nominal model')
+
+
+def plant_specs() -> list[ParamSpec]:
+    """plant_simulator: scenario, timing, the true plant and road options."""
+    sets = ('',) + tuple(sorted(PARAMETER_SETS))
+    return common_specs() + [
+        _spec('scenario', 'bump', 'Road scenario (as mre simulate --scenario).',
+              choices=sorted(SCENARIOS), read_only=True),
+        _spec('duration', 0.0, 'Simulated time [s]; the node exits after it. 0 runs '
+              'forever.', 0.0, 1e7, read_only=True),
+        _spec('substeps', 1, 'RK4 substeps per control period [-] (structural).', 1, 1000,
+              read_only=True),
+        _spec('ticks_per_period', 4, 'Real time: wall-clock timer ticks per control period '
+              '[-]; the sample due by the clock is published at the first tick after its '
+              'time (structural).', 1, 100, read_only=True),
+        _spec('lockstep_timeout', 0.5, 'Lockstep: step with the held current if the '
+              'current of the sample has not arrived after this long [s] (counted and '
+              'reported as timeouts).', 1e-3, 3600.0),
+        _spec('lockstep_retry', 0.05, 'Lockstep: re-publish the pending sample after '
+              'this long without its current [s]; nodes answer a repeated stamp with '
+              'their cached output.', 1e-3, 60.0),
+        _spec('startup_timeout', 10.0, 'Wait at most this long for min_subscribers '
+              'subscribers on the state topic and a current publisher before the first '
+              'sample [s].', 0.0, 3600.0),
+        _spec('startup_settle', 0.25, 'After the subscribers have matched, wait this long '
+              'before the first sample [s]: matching is seen by the publisher first, and a '
+              'reader that has not yet matched drops best-effort samples.', 0.0, 60.0),
+        _spec('min_subscribers', 3, 'Subscribers of the state topic to wait for before '
+              'the first sample [-] (observer, controller, driver; mre run adds its '
+              'monitor).', 0, 100, read_only=True),
+        _spec('plant_set', '', 'Named true-plant parameter set; empty: use the plant.* '
+              'parameters. A named set overwrites all plant.* at start-up.', choices=sets,
+              read_only=True),
+        _spec('road', '', 'Road options as key=value,key=value (e.g. height=0.01,'
+              'start=0.2), on top of the scenario\'s.', read_only=True),
+        _spec('initial_current', 0.0, 'Coil current held before the first command [A] '
+              '(mre run sets passive_current for the passive strategy).', 0.0, 100.0,
+              read_only=True),
+    ] + plant_field_specs('plant', 'True plant')
+
+
+NODE_SPECS = {
+    'plant_simulator': plant_specs,
+    'hysteresis_observer': observer_specs,
+    'switching_controller': controller_specs,
+    'current_driver': driver_specs,
+}
+"""Node name -> its parameter table."""

@@ -1,0 +1,21 @@
+"""All nodes of the suite in one process on one executor (``mre run --single-process``).
+
+The same node classes as the separate executables, built from the table in
+:mod:`mre_control.suite`, spun by one executor; the process ends when the plant's run
+ends, or on SIGINT/SIGTERM.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+from mre_control.nodes.common import run_nodes
+from mre_control.suite import NODES, node_class
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Entry point: ``python -m mre_control.nodes.suite_process --ros-args ...``."""
+    return run_nodes([node_class(entry) for entry in NODES], args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,168 @@
+"""switching_controller: the singularity-free switching adaptive controller (30) and its
+baselines (:class:`mre_control.core.controller.SwitchingController`) as a ROS node.
+
+Holds ``/mre/state`` sample k and ``/mre/hysteresis`` Phi^_k, matched by stamp, calls
+``SwitchingController.step`` and publishes with the sample's stamp:
+
+* ``/mre/force_cmd`` (WrenchStamped ``force.z``): the feasible force command u [N];
+* ``/mre/controller_state`` (JointState, names in ``name``, values in ``position``):
+  S, eta, b1^..b3^, u_a, u_ann, u_au, xi, excess, u_c, u_min, u_max, eps^ (SI; the
+  estimates and xi after the step, as `mre simulate` logs them).
+
+Parameters are tuned live: a set is validated by building a candidate ControllerParams
+(and nominal PlantParams) through the core, and swapped in before the next step;
+the adaptive memory carries over, so a strategy switch commands exactly what the new
+law demands from the same memory.
+"""
+from __future__ import annotations
+
+from dataclasses import fields
+import time
+from typing import Any, Sequence
+
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+from mre_control.core.controller import ControllerParams, SwitchingController
+from mre_control.core.errors import ParameterError
+from mre_control.core.params import PlantParams
+from mre_control.nodes.common import (
+    ACCEPTED,
+    CONTROLLER_STATE_NAMES,
+    TOPICS,
+    Diagnostics,
+    LoopStats,
+    StampMatcher,
+    WhenMatched,
+    command_qos,
+    declare_specs,
+    default_level,
+    group,
+    now_ns,
+    overlay,
+    read_state,
+    refused,
+    run_nodes,
+    sensor_qos,
+    set_stamp,
+    stamp_to_ns,
+)
+from mre_control.nodes.specs import controller_specs
+
+CONTROLLER_FIELDS = tuple(f.name for f in fields(ControllerParams))
+
+
+def controller_params(values: dict[str, Any]) -> ControllerParams:
+    """ControllerParams from the node's parameter values (validated by the core)."""
+    return ControllerParams().with_values(**{k: values[k] for k in CONTROLLER_FIELDS})
+
+
+class SwitchingControllerNode(Node):
+    """Thin wrapper: (state, Phi^) of one stamp -> ``SwitchingController.step`` -> u."""
+
+    def __init__(self, **kwargs: Any):
+        super().__init__('switching_controller', **kwargs)
+        self.specs = {s.name: s for s in controller_specs()}
+        self.values = declare_specs(self, list(self.specs.values()))
+        v = self.values
+        self.dt = 1.0 / v['rate_hz']
+        self.dt_ns = int(round(1e9 / v['rate_hz']))
+        self.core = SwitchingController(controller_params(v),
+                                        PlantParams(**group(v, 'nominal')), self.dt)
+        depth = int(v['qos_depth'])
+        self.force_pub = self.create_publisher(WrenchStamped, TOPICS['force'],
+                                               command_qos(depth))
+        self.state_pub = self.create_publisher(JointState, TOPICS['controller_state'],
+                                               command_qos(depth))
+        self._force = WrenchStamped()
+        self._force.header.frame_id = 'mre_absorber'
+        self._cstate = JointState(name=list(CONTROLLER_STATE_NAMES))
+        self.matcher = StampMatcher()
+        self.stats = LoopStats(self.dt_ns, latency=not v['lockstep'])
+        self.diagnostics = Diagnostics(self, self.stats, level=default_level,
+                                       extra=self._extra)
+        self.state_sub = self.hysteresis_sub = None
+        self._gate = WhenMatched(self, [self.force_pub], self._subscribe)
+        self.add_on_set_parameters_callback(self._on_set)
+
+    def _subscribe(self) -> None:
+        qos = sensor_qos(int(self.values['qos_depth']))
+        self.hysteresis_sub = self.create_subscription(
+            WrenchStamped, TOPICS['hysteresis'], self._on_hysteresis, qos)
+        self.state_sub = self.create_subscription(JointState, TOPICS['state'],
+                                                  self._on_state, qos)
+
+    def _on_set(self, params: Sequence[Parameter]) -> SetParametersResult:
+        try:
+            cand = overlay(self.values, params, self.specs)
+            cp = controller_params(cand)
+            nominal = PlantParams(**group(cand, 'nominal'))
+        except (ParameterError, TypeError, ValueError) as exc:
+            return refused(exc)
+        self.values = cand
+        self.core.set_params(cp)       # memory carries over (estimates, W^, xi)
+        self.core.nominal = nominal
+        self.stats.count('parameter_sets')
+        return ACCEPTED
+
+    def _extra(self) -> dict[str, Any]:
+        return {'strategy': self.core.params.strategy, 'unmatched': self.matcher.unmatched}
+
+    def _on_state(self, msg: JointState) -> None:
+        sample = read_state(msg)
+        if sample is None:
+            self.stats.count('rejected')
+            return
+        self._put(0, stamp_to_ns(msg.header.stamp), sample[:4])
+
+    def _on_hysteresis(self, msg: WrenchStamped) -> None:
+        phi = msg.wrench.force.z
+        if not (phi == phi and abs(phi) != float('inf')):
+            self.stats.count('rejected')
+            return
+        self._put(1, stamp_to_ns(msg.header.stamp), phi)
+
+    def _put(self, i: int, stamp: int, value: Any) -> None:
+        last = self.matcher.last
+        got = self.matcher.put(i, stamp, value)
+        if got is None:
+            return
+        if got == 'repeat':
+            self.stats.count('repeats')
+            self.force_pub.publish(self._force)   # a re-sent sample: answer it again
+            self.state_pub.publish(self._cstate)
+            return
+        if got == 'late':
+            self.stats.count('late')
+            return
+        recv = now_ns(self)
+        t_start = time.perf_counter_ns()
+        (xs, vs, xu, vu), phi_hat = got
+        core = self.core
+        core.dt = (self.dt if last is None
+                   else max(1, round((stamp - last) / self.dt_ns)) * self.dt)
+        out = core.step(xs, vs, xu, vu, phi_hat)
+        st = core.state
+        set_stamp(self._force.header.stamp, stamp)
+        self._force.wrench.force.z = float(out.force)
+        self.force_pub.publish(self._force)
+        set_stamp(self._cstate.header.stamp, stamp)
+        self._cstate.position = [
+            float(out.s), float(out.eta), float(st.b1), float(st.b2), float(st.b3),
+            float(out.u_a), float(out.u_ann), float(out.u_au), float(st.xi),
+            float(out.excess), float(out.u_c), float(out.u_min), float(out.u_max),
+            float(st.eps)]
+        self.state_pub.publish(self._cstate)
+        self.stats.sample(stamp, recv - stamp, time.perf_counter_ns() - t_start)
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Entry point of the ``switching_controller`` executable."""
+    return run_nodes([SwitchingControllerNode], args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,333 @@
+"""The one table of the suite's nodes, and what is generated from it.
+
+``mre run`` starts the nodes of :data:`NODES` as processes, ``launch/suite.launch.py``
+(for ROS 2 installs) is generated from the same table by :func:`render_launch`, and
+``config/mre_control.yaml`` (every parameter of every node) by :func:`render_params`
+from the nodes' parameter tables (:mod:`mre_control.nodes.specs`). A test checks that
+the committed files equal the generated text, so they cannot drift apart::
+
+    python -m mre_control.suite --write     # regenerate both
+    python -m mre_control.suite --check     # exit 1 if either is stale
+
+This module does not import rclpy.
+"""
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, fields
+import importlib
+from pathlib import Path
+import sys
+from typing import Any, Iterable, Mapping, Sequence
+
+import yaml
+
+from mre_control.core.controller import ControllerParams
+from mre_control.core.errors import ParameterError
+from mre_control.core.observer import ObserverParams
+from mre_control.core.params import PlantParams, parameter_set
+from mre_control.nodes.specs import NODE_SPECS, ParamSpec
+from mre_control.simulation import SimulationConfig
+
+PACKAGE = 'mre_control'
+REPO = Path(__file__).resolve().parents[1]
+PARAMS_FILE = 'config/mre_control.yaml'
+LAUNCH_FILE = 'launch/suite.launch.py'
+SHARED = '/**'
+
+
+@dataclass(frozen=True)
+class SuiteNode:
+    """One node of the suite: executable = node name; ``module:cls`` builds it."""
+
+    name: str
+    module: str
+    cls: str
+    role: str
+    package: str = PACKAGE
+
+
+NODES: tuple[SuiteNode, ...] = (
+    SuiteNode('plant_simulator', 'mre_sim.nodes.plant_simulator', 'PlantSimulatorNode',
+              'truth plant: quarter car + MRE absorber, RK4'),
+    SuiteNode('hysteresis_observer', 'mre_control.nodes.hysteresis_observer',
+              'HysteresisObserverNode', 'observer: state -> Phi^'),
+    SuiteNode('switching_controller', 'mre_control.nodes.switching_controller',
+              'SwitchingControllerNode', 'controller: state + Phi^ -> force'),
+    SuiteNode('current_driver', 'mre_control.nodes.current_driver', 'CurrentDriverNode',
+              'driver: force -> coil current, watchdog'),
+)
+"""The suite, in start order (the plant waits for the others' subscriptions anyway)."""
+
+PLANT = 'plant_simulator'
+CONTROLLER = 'switching_controller'
+OBSERVER = 'hysteresis_observer'
+DRIVER = 'current_driver'
+
+
+def node_class(entry: SuiteNode) -> type:
+    """Import the node class of a table entry (imports rclpy)."""
+    return getattr(importlib.import_module(entry.module), entry.cls)
+
+
+def specs_of(name: str) -> list[ParamSpec]:
+    """The parameter table of node ``name``."""
+    return NODE_SPECS[name]()
+
+
+# --- the params file ------------------------------------------------------------------
+def _shared_names() -> list[str]:
+    """Parameters declared by two or more nodes with the same default: they go under /**."""
+    seen: dict[str, list[Any]] = {}
+    for entry in NODES:
+        for spec in specs_of(entry.name):
+            seen.setdefault(spec.name, []).append(spec.default)
+    return [n for n, d in seen.items() if len(d) > 1 and all(x == d[0] for x in d)]
+
+
+def _yaml_scalar(value: Any) -> str:
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        text = repr(value)
+        if 'e' in text and '.' not in text.split('e')[0]:
+            mantissa, exp = text.split('e')
+            text = f'{mantissa}.0e{exp}'
+        return text
+    return "'" + str(value).replace("'", "''") + "'"
+
+
+def _range_text(spec: ParamSpec) -> str:
+    parts = []
+    if spec.choices:
+        parts.append('one of ' + ', '.join(repr(c) for c in spec.choices))
+    elif spec.lo is not None:
+        parts.append(f'range [{_yaml_scalar(spec.lo)}, {_yaml_scalar(spec.hi)}]')
+    if spec.read_only:
+        parts.append('read-only')
+    return f' ({"; ".join(parts)})' if parts else ''
+
+
+def _render_section(lines: list[str], specs: Sequence[ParamSpec]) -> None:
+    flat = [s for s in specs if '.' not in s.name]
+    nested: dict[str, list[ParamSpec]] = {}
+    for s in specs:
+        if '.' in s.name:
+            nested.setdefault(s.name.split('.', 1)[0], []).append(s)
+    for s in flat:
+        lines.append(f'    # {s.description}{_range_text(s)}')
+        lines.append(f'    {s.name}: {_yaml_scalar(s.default)}')
+    for prefix, group_specs in nested.items():
+        lines.append(f'    {prefix}:')
+        for s in group_specs:
+            lines.append(f'      # {s.description}{_range_text(s)}')
+            lines.append(f'      {s.name.split(".", 1)[1]}: {_yaml_scalar(s.default)}')
+
+
+def render_params() -> str:
+    """The text of config/mre_control.yaml: every parameter of every node, defaults."""
+    shared = _shared_names()
+    lines = [
+        '# Parameters of every node of the mre_control suite, with their defaults (SI units).',
+        '# Generated by `python -m mre_control.suite --write` from mre_control/nodes/specs.py;',
+        '# edit a copy and pass it with `mre run --params FILE` or `--ros-args --params-file`.',
+        '# /** holds what several nodes share (they must agree: rate, lam, i_max, nominal).',
+    ]
+    first: dict[str, ParamSpec] = {}
+    for entry in NODES:
+        for spec in specs_of(entry.name):
+            first.setdefault(spec.name, spec)
+    lines += [f'{SHARED}:', '  ros__parameters:']
+    _render_section(lines, [first[n] for n in shared])
+    for entry in NODES:
+        lines += [f'{entry.name}:', '  ros__parameters:']
+        _render_section(lines, [s for s in specs_of(entry.name) if s.name not in shared])
+    return '\n'.join(lines) + '\n'
+
+
+def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
+    """``{'nominal': {'ms': 1}}`` -> ``{'nominal.ms': 1}`` (as rcl reads params files)."""
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, Mapping):
+            out.update(flatten(value, name + '.'))
+        else:
+            out[name] = value
+    return out
+
+
+def read_params_file(path: Path | str) -> dict[str, dict[str, Any]]:
+    """``{node name or '/**': {flat parameter name: value}}`` of a params file."""
+    doc = yaml.safe_load(Path(path).read_text()) or {}
+    out: dict[str, dict[str, Any]] = {}
+    for key, body in doc.items():
+        name = key if key == SHARED else str(key).lstrip('/')
+        params = (body or {}).get('ros__parameters', {}) if isinstance(body, Mapping) else {}
+        out.setdefault(name, {}).update(flatten(params))
+    return out
+
+
+def effective_params(sources: Iterable[Mapping[str, Mapping[str, Any]]]
+                     ) -> dict[str, dict[str, Any]]:
+    """Every declared parameter of every node after the params ``sources`` (each
+    ``{node or '/**': {name: value}}``, in command-line order), as rclpy resolves them:
+    a node's own section beats ``/**`` whatever the file order; within each kind the
+    later source wins. Unknown names are ignored, as rclpy ignores undeclared
+    overrides. (So a ``-p name:=value`` override, which is ``/**``, cannot beat a value
+    the params file gives in a node's section: ``mre run`` writes its overrides into
+    node sections of a second params file instead.)"""
+    sources = list(sources)
+    out = {e.name: {s.name: s.default for s in specs_of(e.name)} for e in NODES}
+    for entry in NODES:
+        for section in (SHARED, entry.name):
+            for source in sources:
+                for key, value in source.get(section, {}).items():
+                    if key in out[entry.name]:
+                        out[entry.name][key] = value
+    return out
+
+
+def override_sections(values: Mapping[str, Any], nodes: Iterable[str] | None = None
+                      ) -> dict[str, dict[str, Any]]:
+    """Node sections that set each of ``values`` in every node (of ``nodes``) that
+    declares it: the form of an override that wins over any params file."""
+    out: dict[str, dict[str, Any]] = {}
+    for entry in NODES:
+        if nodes is not None and entry.name not in nodes:
+            continue
+        declared = {s.name for s in specs_of(entry.name)}
+        mine = {k: v for k, v in values.items() if k in declared}
+        if mine:
+            out[entry.name] = mine
+    return out
+
+
+def write_params_file(path: Path, sections: Mapping[str, Mapping[str, Any]]) -> None:
+    """Write ``{node or '/**': {flat name: value}}`` as a ROS 2 params file."""
+    doc = {name: {'ros__parameters': dict(values)} for name, values in sections.items()
+           if values}
+    path.write_text(yaml.safe_dump(doc, sort_keys=False, default_flow_style=False))
+
+
+def default_params_file() -> Path:
+    """The params file the package ships: the source tree's, else the installed share."""
+    candidates = [REPO / PARAMS_FILE, Path(sys.prefix) / 'share' / PACKAGE / PARAMS_FILE]
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        candidates.append(Path(get_package_share_directory(PACKAGE)) / PARAMS_FILE)
+    except Exception:  # noqa: BLE001 - no ament index in a plain venv
+        pass
+    for path in candidates:
+        if path.is_file():
+            return path
+    raise FileNotFoundError(f'{PARAMS_FILE} not found in {[str(c) for c in candidates]}')
+
+
+def _group(values: Mapping[str, Any], prefix: str) -> dict[str, Any]:
+    return {k[len(prefix) + 1:]: v for k, v in values.items() if k.startswith(prefix + '.')}
+
+
+def config_from_params(params: Mapping[str, Mapping[str, Any]],
+                       duration: float | None = None) -> SimulationConfig:
+    """The offline :class:`SimulationConfig` equivalent to the nodes' parameters: what
+    `mre simulate` runs for the same settings (and what run.json records).
+
+    Raises ParameterError for settings the suite would refuse (the same checks
+    SimulationConfig makes, e.g. observer lam = controller lam).
+    """
+    from mre_sim.nodes.road_sampler import parse_options
+    p, o, c, d = (params[n] for n in (PLANT, OBSERVER, CONTROLLER, DRIVER))
+    plant = (parameter_set(p['plant_set']) if p['plant_set']
+             else PlantParams(**_group(p, 'plant')))
+    nominal = PlantParams(**_group(c, 'nominal'))
+    for other, values in ((OBSERVER, o), (DRIVER, d)):
+        if PlantParams(**_group(values, 'nominal')) != nominal:
+            raise ParameterError(f'{other}.nominal', '...',
+                                 f'equal to {CONTROLLER}.nominal (set it under /**)')
+    if float(d['i_max']) != float(c['i_max']):
+        raise ParameterError(f'{DRIVER}.i_max', d['i_max'], f'equal to {CONTROLLER}.i_max')
+    for name in ('rate_hz',):
+        values = {n: params[n][name] for n in params}
+        if len(set(values.values())) > 1:
+            raise ParameterError(name, values, 'the same for every node')
+    ctrl = ControllerParams().with_values(**{f.name: c[f.name] for f in fields(ControllerParams)})
+    obs = ObserverParams(**{f.name: o[f.name] for f in fields(ObserverParams)})
+    run_duration = float(p['duration']) if duration is None else float(duration)
+    return SimulationConfig(
+        scenario=p['scenario'], duration=run_duration, rate_hz=float(p['rate_hz']),
+        substeps=int(p['substeps']), plant=plant, nominal=nominal, controller=ctrl,
+        observer=obs, road_options=tuple(sorted(parse_options(p['road']).items())))
+
+
+# --- the launch file ------------------------------------------------------------------
+def render_launch() -> str:
+    """The text of launch/suite.launch.py (for `ros2 launch mre_control suite.launch.py`)."""
+    rows = '\n'.join(f"    ('{e.package}', '{e.name}'),  # {e.role}" for e in NODES)
+    _path_args = ', '.join(repr(p) for p in PARAMS_FILE.split('/'))
+    return f'''"""Start the mre_control suite: `ros2 launch mre_control suite.launch.py`.
+
+Generated by `python -m mre_control.suite --write` from the node table in
+mre_control/suite.py (the table `mre run` starts); do not edit by hand.
+Arguments: params_file (default: the package's {PARAMS_FILE}).
+"""
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch.actions import DeclareLaunchArgument
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+from launch import LaunchDescription
+
+# (package, executable = node name)
+NODES = [
+{rows}
+]
+
+
+def generate_launch_description():
+    default_params = os.path.join(
+        get_package_share_directory('{PACKAGE}'), {_path_args})
+    params_file = LaunchConfiguration('params_file')
+    return LaunchDescription([
+        DeclareLaunchArgument('params_file', default_value=default_params,
+                              description='ROS 2 params file for every node of the suite'),
+        *[Node(package=package, executable=name, name=name, parameters=[params_file],
+               output='screen', emulate_tty=True)
+          for package, name in NODES],
+    ])
+'''
+
+
+def _generated() -> dict[Path, str]:
+    return {REPO / PARAMS_FILE: render_params(), REPO / LAUNCH_FILE: render_launch()}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m mre_control.suite --write|--check``."""
+    parser = argparse.ArgumentParser(prog='python -m mre_control.suite',
+                                     description='generate the params and launch files')
+    action = parser.add_mutually_exclusive_group(required=True)
+    action.add_argument('--write', action='store_true', help='write the generated files')
+    action.add_argument('--check', action='store_true', help='exit 1 if a file is stale')
+    args = parser.parse_args(argv)
+    stale = []
+    for path, text in _generated().items():
+        if args.write:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(text)
+            print(f'wrote {path.relative_to(REPO)}')
+        elif not path.is_file() or path.read_text() != text:
+            stale.append(str(path.relative_to(REPO)))
+    if stale:
+        print(f'stale: {", ".join(stale)} (run python -m mre_control.suite --write)')
+        return 1
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
+

@@ -1,0 +1,96 @@
+"""Road displacement at the RK4 nodes of one control step, exactly as the offline loop
+computes them (no rclpy here).
+
+:func:`mre_control.simulation.road_nodes` evaluates the road at
+``t_i = i * (dt / (2 m))`` for ``i = 0 .. 2 m steps`` in one vectorised call. A node that
+steps forever cannot do that up front, so :class:`RoadSampler` evaluates the same times
+in blocks; with a finite run the block is the whole run, which makes the values
+bit-identical to ``road_nodes`` (numpy's vectorised transcendental functions may round
+differently for different array lengths, so the block layout matters for exactness).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from mre_sim.roads import Road
+
+
+class RoadSampler:
+    """The ``2 m + 1`` road nodes of control step k for RK4 with ``m`` substeps.
+
+    Parameters
+    ----------
+    road : Road
+        The road profile.
+    dt : float
+        Control period [s].
+    substeps : int
+        RK4 substeps per period (m).
+    steps : int
+        Steps of a finite run (the whole run is evaluated at once, as offline);
+        0 for an endless run, evaluated in blocks of ``block`` steps.
+    """
+
+    def __init__(self, road: Road, dt: float, substeps: int, steps: int = 0,
+                 block: int = 1000):
+        self.road = road
+        self.m2 = 2 * int(substeps)
+        self.h = dt / self.m2
+        self.block = int(steps) if steps > 0 else int(block)
+        self._start = -1
+        self._values: list[float] = []
+        self._velocity: list[float] = []
+
+    def _load(self, k: int) -> None:
+        start = (k // self.block) * self.block
+        i = np.arange(start * self.m2, (start + self.block) * self.m2 + 1)
+        t = i * self.h
+        self._values = self.road.displacement(t).tolist()
+        # The velocity only goes into the state message (zr_dot), not into the dynamics.
+        self._velocity = self.road.velocity(t[::self.m2]).tolist()
+        self._start = start
+
+    def nodes(self, k: int) -> list[float]:
+        """Road [m] at ``(2 m k + j) * dt / (2 m)`` for ``j = 0 .. 2 m``."""
+        if not (self._start <= k < self._start + self.block) or self._start < 0:
+            self._load(k)
+        j = (k - self._start) * self.m2
+        return self._values[j:j + self.m2 + 1]
+
+    def displacement(self, k: int) -> float:
+        """Road displacement [m] at sample k."""
+        return self.nodes(k)[0]
+
+    def velocity(self, k: int) -> float:
+        """Road velocity [m/s] at sample k."""
+        self.nodes(k)
+        return self._velocity[k - self._start]
+
+
+def _coerce(text: str):
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def parse_options(text: str) -> dict:
+    """``'height=0.01,start=0'`` -> ``{'height': 0.01, 'start': 0}`` (numbers coerced as
+    ``mre simulate --set road.<option>=...`` coerces them)."""
+    from mre_control.core.errors import ParameterError
+    out = {}
+    for item in (p.strip() for p in text.split(',')):
+        if not item:
+            continue
+        if '=' not in item:
+            raise ParameterError('road', text, 'key=value pairs separated by commas')
+        key, value = item.split('=', 1)
+        out[key.strip()] = _coerce(value.strip())
+    return out
+
+
+def format_options(options: dict) -> str:
+    """Inverse of :func:`parse_options` (sorted keys)."""
+    return ','.join(f'{k}={options[k]}' for k in sorted(options))

@@ -1,0 +1,235 @@
+"""bag_recorder: in-process (a private Context) and as real processes at 1 kHz, clean
+close on SIGINT/SIGTERM, repair and continuation after kill -9."""
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from mre_control.bag import read_metadata, repair_bag
+from mre_control.bag.reader import read_bag
+from mre_control.bag.schemas import qos_from_rclpy
+
+pytestmark = pytest.mark.ros
+
+
+def _recorder(ctx, path, **params):
+    from rclpy.parameter import Parameter
+
+    from mre_control.nodes.bag_recorder import BagRecorder
+    overrides = [Parameter('bag_path', value=str(path))]
+    overrides += [Parameter(k, value=v) for k, v in params.items()]
+    return BagRecorder(context=ctx, parameter_overrides=overrides)
+
+
+def test_records_what_a_publisher_sent(ros_context, executor, helpers, tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    talker = Node('talker', context=ros_context)
+    reliable = talker.create_publisher(JointState, '/t/reliable', QoSProfile(depth=100))
+    best = talker.create_publisher(
+        JointState, '/t/best_effort',
+        QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))
+    diags = []
+    talker.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
+    executor.add_node(talker)
+    rec = _recorder(ros_context, tmp_path / 'bag', regex=['^/t/'], diagnostics_period=0.2)
+    executor.add_node(rec)
+    assert helpers.spin_until(executor, lambda: len(rec.topics) == 2 and all(
+        p.get_subscription_count() for p in (reliable, best)), 10)
+    helpers.spin_for(executor, 0.5)   # reliable endpoints finish matching
+    sent = []
+    for k in range(200):
+        msg = JointState(name=['a', 'b'], position=[float(k), -1.0])
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 5, k * 1000
+        reliable.publish(msg)
+        best.publish(msg)
+        sent.append(msg)
+        executor.spin_once(timeout_sec=0)
+    assert helpers.spin_until(executor, lambda: rec.stats()['/t/reliable']['stored'] == 200
+                              and rec.stats()['/t/best_effort']['stored'] >= 190, 5)
+    assert helpers.spin_until(executor, lambda: any(
+        s.name.endswith('bag_recorder') for d in diags for s in d.status), 3)
+    info = rec.close()
+    assert info == read_metadata(tmp_path / 'bag')
+    stats = rec.stats()
+    assert stats['/t/reliable'] == {'received': 200, 'stored': 200, 'dropped': 0, 'lost': 0,
+                                    'missing': 0, 'reordered': 0}
+    data = read_bag(tmp_path / 'bag', raw=True)
+    got = data['/t/reliable']
+    assert [m.position[0] for m in got.messages] == [float(k) for k in range(200)]
+    assert got.stamps_ns.tolist() == [5 * 10**9 + k * 1000 for k in range(200)]
+    # the raw bytes are exact CDR: rosbags re-serializes them identically
+    from mre_control.bag.schemas import typestore
+    ts = typestore()
+    for raw, msg in zip(got.raw, got.messages):
+        assert bytes(ts.serialize_cdr(msg, 'sensor_msgs/msg/JointState')) == raw
+    # (rclpy's serialize_message of the same message leaves uninitialised padding and
+    # trailing bytes: what a recorder must not store)
+    assert len(serialize_message(sent[0])) >= len(got.raw[0])
+    assert np.all(np.diff(got.log_ns) >= 0)
+    topics = {t['topic_metadata']['name']: t['topic_metadata']
+              for t in info['topics_with_message_count']}
+    endpoints = {t: talker.get_publishers_info_by_topic(t) for t in topics}
+    for name, meta in topics.items():
+        assert meta['type'] == 'sensor_msgs/msg/JointState'
+        assert meta['type_description_hash'] == str(endpoints[name][0].topic_type_hash)
+        assert meta['offered_qos_profiles'] == [qos_from_rclpy(e.qos_profile)
+                                                for e in endpoints[name]]
+    assert topics['/t/reliable']['offered_qos_profiles'][0]['reliability'] == 'reliable'
+    assert topics['/t/best_effort']['offered_qos_profiles'][0]['reliability'] == 'best_effort'
+    values = {kv.key: kv.value for d in diags for s in d.status
+              if s.name.endswith('bag_recorder') for kv in s.values}
+    assert {'/t/reliable received', '/t/reliable stored', 'dropped', 'lost'} <= set(values)
+    rec.destroy_node()
+    talker.destroy_node()
+
+
+def _run_load(helpers, tmp_path, name, topics, n, mode, sig=signal.SIGINT, extra=()):
+    bag = tmp_path / name
+    rec = helpers.start([helpers.bin_path('bag_recorder'), '--ros-args',
+                         '-p', f'bag_path:={bag}', '-p', 'regex:=[^/load/]',
+                         '-p', 'discovery_period:=0.05', *extra])
+    pub = helpers.start([sys.executable, str(helpers.here / 'load_publisher.py'), str(n),
+                         '1000', mode, *topics])
+    out, _ = pub.communicate(timeout=60)
+    assert pub.returncode == 0, out
+    result = json.loads(out.strip().splitlines()[-1])
+    code, log = helpers.stop(rec, sig)
+    assert code == 0, log
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in read_metadata(bag)['topics_with_message_count']}
+    return result, counts, log, bag
+
+
+def test_keeps_up_at_1khz_reliable(helpers, tmp_path):
+    one = ['/load/state']
+    eight = [f'/load/t{i}' for i in range(8)]
+    res1, counts1, _, _ = _run_load(helpers, tmp_path, 'one', one, 2000, 'reliable')
+    res8, counts8, log, bag = _run_load(helpers, tmp_path, 'eight', eight, 2000, 'reliable',
+                                        sig=signal.SIGTERM)
+    print(f'\n1 topic: {res1["rate"]:.0f} Hz, recorded {counts1}')
+    print(f'8 topics: {8 * res8["rate"]:.0f} msg/s, recorded {sum(counts8.values())}')
+    assert counts1 == {'/load/state': 2000}
+    assert counts8 == {t: 2000 for t in eight}
+    assert 'closed' in log
+    values = read_bag(bag, topics=['/load/t3'])['/load/t3']
+    assert [m.position[0] for m in values.messages] == list(map(float, range(2000)))
+
+
+def test_best_effort_loss_at_1khz(helpers, tmp_path):
+    eight = [f'/load/t{i}' for i in range(8)]
+    res, counts, _, _ = _run_load(helpers, tmp_path, 'be', eight, 2000, 'best_effort')
+    lost = 8 * 2000 - sum(counts.values())
+    print(f'\nbest effort, 8 topics at {8 * res["rate"]:.0f} msg/s: lost {lost} of 16000 '
+          f'({100 * lost / 16000:.2f} %)')
+    assert lost <= 0.05 * 16000     # a broken recorder loses far more; the number is printed
+
+
+def test_kill_9_then_repair_and_continue(helpers, tmp_path):
+    bag = tmp_path / 'run'
+    args = [helpers.bin_path('bag_recorder'), '--ros-args', '-p', f'bag_path:={bag}',
+            '-p', 'regex:=[^/load/]', '-p', 'discovery_period:=0.05',
+            '-p', 'flush_interval:=0.2', '-p', 'compression:=zstd']
+    rec = helpers.start(args)
+    pub = helpers.start([sys.executable, str(helpers.here / 'load_publisher.py'), '3000',
+                         '1000', 'reliable', '/load/a'])
+    # kill -9 the recorder in the middle of the run
+    deadline = time.monotonic() + 30
+    mcap = bag / 'run_0.mcap'
+    while time.monotonic() < deadline and (not mcap.exists() or mcap.stat().st_size < 60_000):
+        time.sleep(0.05)
+    time.sleep(0.3)
+    rec.send_signal(signal.SIGKILL)
+    rec.communicate(timeout=10)
+    out, _ = pub.communicate(timeout=60)
+    assert pub.returncode == 0, out
+    sent_until = time.time_ns()
+    report = repair_bag(bag)
+    assert report.files[0].recovered
+    first = report.metadata['message_count']
+    values = [m.position[0] for m in read_bag(bag)['/load/a'].messages]
+    assert first > 500 and values == list(map(float, range(int(values[0]), int(values[0])
+                                                        + len(values))))
+    # the recorder started on the same bag continues it in a new file
+    rec = helpers.start(args)
+    pub = helpers.start([sys.executable, str(helpers.here / 'load_publisher.py'), '500',
+                         '1000', 'reliable', '/load/a'])
+    out, _ = pub.communicate(timeout=60)
+    assert pub.returncode == 0, out
+    code, log = helpers.stop(rec, signal.SIGINT)
+    assert code == 0, log
+    meta = read_metadata(bag)
+    assert meta['relative_file_paths'] == ['run_0.mcap', 'run_1.mcap']
+    assert meta['message_count'] == first + 500
+    data = read_bag(bag)['/load/a']
+    assert data.log_ns.size == first + 500
+    assert np.all(np.diff(data.log_ns) >= 0) and data.log_ns[first] > sent_until - 10**9
+
+
+def test_early_subscription_to_suite_topics(ros_context, executor, helpers, tmp_path):
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.node import Node
+
+    from mre_control.nodes.common import command_qos
+    rec = _recorder(ros_context, tmp_path / 'bag',
+                    topics=['/mre/force_cmd', '/mre/current_cmd'])
+    executor.add_node(rec)
+    assert set(rec.topics) == {'/mre/force_cmd', '/mre/current_cmd'}   # before publishers
+    talker = Node('controller_stand_in', context=ros_context)
+    pub = talker.create_publisher(WrenchStamped, '/mre/force_cmd', command_qos())
+    executor.add_node(talker)
+    assert helpers.spin_until(executor, lambda: pub.get_subscription_count() == 1, 10)
+    helpers.spin_for(executor, 0.3)
+    for k in range(50):
+        msg = WrenchStamped()
+        msg.header.stamp.nanosec = k
+        msg.wrench.force.z = float(k)
+        pub.publish(msg)
+        executor.spin_once(timeout_sec=0)
+    assert helpers.spin_until(executor, lambda: rec.stats()['/mre/force_cmd']['stored'] == 50)
+    info = rec.close()
+    topics = {t['topic_metadata']['name']: t for t in info['topics_with_message_count']}
+    assert topics['/mre/force_cmd']['message_count'] == 50
+    offered = topics['/mre/force_cmd']['topic_metadata']['offered_qos_profiles']
+    assert [q['reliability'] for q in offered] == ['reliable']
+    assert topics['/mre/current_cmd']['message_count'] == 0      # listed, never published
+    data = read_bag(tmp_path / 'bag')             # rosbags: channel and metadata agree
+    assert [m.wrench.force.z for m in data['/mre/force_cmd'].messages] == \
+        [float(k) for k in range(50)]
+    rec.destroy_node()
+    talker.destroy_node()
+
+
+def test_stamp_gaps_count_as_missing(ros_context, executor, helpers, tmp_path):
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import JointState
+    talker = Node('talker', context=ros_context)
+    pub = talker.create_publisher(JointState, '/t/fixed_rate', QoSProfile(depth=100))
+    executor.add_node(talker)
+    rec = _recorder(ros_context, tmp_path / 'bag', regex=['^/t/'],
+                    gap_topics=['/t/fixed_rate'])
+    executor.add_node(rec)
+    assert helpers.spin_until(executor, lambda: pub.get_subscription_count() == 1, 10)
+    helpers.spin_for(executor, 0.3)
+    skipped = set(range(50, 60)) | {77}
+    for k in range(100):
+        if k in skipped:
+            continue
+        msg = JointState()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(10**9 + k * 10**6, 10**9)
+        pub.publish(msg)
+        executor.spin_once(timeout_sec=0)
+    assert helpers.spin_until(executor, lambda: rec.stats()['/t/fixed_rate']['stored'] == 89)
+    assert rec.stats()['/t/fixed_rate']['missing'] == len(skipped)
+    rec.close()
+    rec.destroy_node()
+    talker.destroy_node()

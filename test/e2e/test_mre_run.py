@@ -1,0 +1,160 @@
+"""`mre run` with the nodes as separate processes: the loop closes in real time, a
+lockstep run equals `mre simulate` sample for sample, parameters are tuned live from
+another process, Ctrl-C and a dying node are handled."""
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+import signal
+import subprocess
+import time
+
+import numpy as np
+import psutil
+import pytest
+
+from mre_control.simulation import COLUMNS, config_from_settings, simulate
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+
+def _read(out: Path):
+    doc = json.loads((out / 'run.json').read_text())
+    with open(out / 'timeseries.csv') as fh:
+        rows = list(csv.DictReader(fh))
+    cols = {c: np.array([float(r[c]) for r in rows]) for c in COLUMNS}
+    return doc, cols
+
+
+def test_real_time_run_closes_the_loop(run_mre, tmp_path):
+    out = tmp_path / 'rt'
+    done = run_mre('run', '--duration', '3', '--out', str(out), '--quiet')
+    assert done.returncode == 0, done.stdout + done.stderr
+    doc, cols = _read(out)
+    suite = doc['suite']
+    assert suite['end'] == 'finished' and suite['died'] == []
+    assert set(suite['exit_codes'].values()) == {0}
+    # every node reported on /diagnostics
+    assert set(suite['diagnostics']) >= {'plant_simulator', 'hysteresis_observer',
+                                         'switching_controller', 'current_driver'}
+    # The currents reached the plant: the state stream carries a driven coil.
+    assert suite['applied_current_max'] > 0.5
+    assert suite['samples'] > 0.5 * 3000          # loose: the machine may be busy
+    # The sprung response differs from a passive (0 A) run of the same road, and is
+    # nearer the offline closed loop than the passive one (time series, not a metric:
+    # the RMS accelerations of the two differ by only ~10 %).
+    idx = np.round(cols['t'] * 1000).astype(int)
+
+    def rel_diff(ref):
+        d = cols['xs'] - ref.columns['xs'][idx]
+        return np.sqrt(np.nanmean(d * d) / np.mean(ref.columns['xs'] ** 2))
+
+    passive = rel_diff(simulate(config_from_settings('bump', 'passive', duration=3.0)))
+    closed = rel_diff(simulate(config_from_settings('bump', 'proposed', duration=3.0)))
+    assert passive > 0.1 and closed < passive, (passive, closed)
+    assert 'rms_acc_s' in done.stdout and 'loop:' in done.stdout
+
+
+@pytest.mark.parametrize('single', [False, True], ids=['processes', 'single-process'])
+def test_lockstep_run_equals_simulate(run_mre, tmp_path, single):
+    out = tmp_path / 'ls'
+    args = ['run', '--lockstep', '--scenario', 'sine', '--duration', '0.5', '--out', str(out),
+            '--quiet', '--set', 'k_sliding=20']
+    done = run_mre(*args, *(['--single-process'] if single else []))
+    assert done.returncode == 0, done.stdout + done.stderr
+    doc, cols = _read(out)
+    reference = simulate(config_from_settings('sine', duration=0.5, settings=['k_sliding=20']))
+    assert doc['suite']['samples'] == 500
+    for name in COLUMNS:
+        np.testing.assert_array_equal(cols[name], reference.columns[name], err_msg=name)
+    # run.json writes NaN (a run that does not settle) as null, as `mre simulate` does
+    assert doc['metrics'] == {k: (None if v != v else v) for k, v in reference.metrics.items()}
+    assert doc['controller']['gains']['k_sliding'] == 20.0
+
+
+def _wait_for_parameter_services(client, name: str, timeout: float = 30.0):
+    from rclpy.parameter_client import AsyncParameterClient
+    pc = AsyncParameterClient(client.node, name)
+    assert client.spin_until(pc.services_are_ready, timeout), f'{name} never came up'
+    return pc
+
+
+def test_live_parameters_from_another_process_and_ctrl_c(start_mre, ros_client, ros_env,
+                                                         tmp_path):
+    from rclpy.parameter import Parameter
+    out = tmp_path / 'live'
+    proc = start_mre('run', '--duration', '0', '--out', str(out), '--quiet')
+    pc = _wait_for_parameter_services(ros_client, '/switching_controller')
+
+    ok = ros_client.call(pc.set_parameters([Parameter('k_sliding', value=5.0)]))
+    assert ok.results[0].successful
+    got = ros_client.call(pc.get_parameters(['k_sliding']))
+    assert got.values[0].double_value == 5.0
+    for name, value, reason in (('k_sliding', -1.0, 'out of range'),
+                                ('passive_current', 9.0, 'passive_current=9.0 is invalid'),
+                                ('strategy', 'bang_bang', 'strategy')):
+        res = ros_client.call(pc.set_parameters([Parameter(name, value=value)])).results[0]
+        assert res.successful is False and reason in res.reason, res.reason
+    got = ros_client.call(pc.get_parameters(['k_sliding', 'passive_current', 'strategy']))
+    assert [got.values[0].double_value, got.values[1].double_value,
+            got.values[2].string_value] == [5.0, 0.0, 'proposed']
+    # a live strategy switch is accepted
+    assert ros_client.call(pc.set_parameters(
+        [Parameter('strategy', value='skyhook')])).results[0].successful
+
+    # `mre param`, as `ros2 param` would be used
+    def mre_param(*args):
+        import sys
+        return subprocess.run([sys.executable, '-m', 'mre_control.cli', 'param', *args],
+                              env=ros_env, text=True, capture_output=True, timeout=60)
+
+    r = mre_param('set', '/switching_controller', 'k_sliding', '6.0')
+    assert r.returncode == 0 and r.stdout.strip() == 'Set parameter successful', r.stderr
+    r = mre_param('get', 'switching_controller', 'k_sliding')
+    assert r.stdout.strip() == 'Double value is: 6.0', r.stderr
+    r = mre_param('set', 'switching_controller', 'passive_current', '9.0')
+    assert r.returncode == 1
+    assert r.stderr.strip().startswith('Setting parameter failed: passive_current=9.0')
+    r = mre_param('set', 'switching_controller', 'k_sliding', '5')
+    assert 'Setting parameter failed: Wrong parameter type' in r.stderr
+    r = mre_param('list', 'switching_controller')
+    assert '  k_sliding' in r.stdout.splitlines() and '  nominal.ms' in r.stdout.splitlines()
+    r = mre_param('describe', 'switching_controller', 'k_sliding')
+    assert 'Parameter name: k_sliding' in r.stdout and 'Min value: 0.0' in r.stdout
+    import yaml
+    dump = yaml.safe_load(mre_param('dump', 'switching_controller').stdout)
+    params = dump['/switching_controller']['ros__parameters']
+    assert params['k_sliding'] == 6.0 and params['nominal']['ms'] == 2.45
+    assert params['strategy'] == 'skyhook'
+    r = mre_param('get', 'no_such_node', 'x', '--timeout', '1')
+    assert r.returncode == 1 and 'Node not found' in r.stderr
+
+    # Ctrl-C: everything stops cleanly, the run so far is written, exit code 130.
+    kids = psutil.Process(proc.pid).children(recursive=True)
+    assert len(kids) >= 4
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == 130, stdout + stderr
+    gone, alive = psutil.wait_procs(kids, timeout=5)
+    assert not alive, alive
+    doc, cols = _read(out)
+    assert doc['suite']['end'] == 'interrupted' and doc['suite']['died'] == []
+    assert set(doc['suite']['exit_codes'].values()) == {0}
+    assert doc['suite']['samples'] > 100
+    assert int(doc['suite']['diagnostics']['switching_controller']['parameter_sets']) >= 3
+
+
+def test_a_dying_node_fails_the_run(start_mre, ros_client, tmp_path):
+    out = tmp_path / 'die'
+    proc = start_mre('run', '--duration', '0', '--out', str(out), '--quiet')
+    _wait_for_parameter_services(ros_client, '/hysteresis_observer')
+    time.sleep(0.5)
+    kids = psutil.Process(proc.pid).children(recursive=True)
+    victim = next(k for k in kids if 'hysteresis_observer' in ' '.join(k.cmdline()))
+    victim.kill()
+    stdout, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == 1, stdout + stderr
+    assert 'hysteresis_observer exited with code -9' in stderr
+    gone, alive = psutil.wait_procs(kids, timeout=5)
+    assert not alive

@@ -1,0 +1,114 @@
+"""The shared pieces: stamp matching, loop statistics, message reading, road sampling,
+and `mre run`'s translation of settings into parameter overrides."""
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+
+from mre_control.core.errors import ParameterError
+from mre_control.simulation import config_from_settings, road_nodes
+from mre_sim.nodes.road_sampler import RoadSampler, format_options, parse_options
+
+
+def test_stamp_matcher_pairs_by_stamp_in_any_order():
+    from mre_control.nodes.common import StampMatcher
+    m = StampMatcher(size=4)
+    assert m.put(0, 10, 'a10') is None
+    assert m.put(1, 20, 'b20') is None
+    assert m.put(1, 10, 'b10') == ('a10', 'b10')
+    assert m.put(0, 10, 'again') == 'repeat' and m.put(1, 5, 'x') == 'late'
+    assert m.put(0, 20, 'a20') == ('a20', 'b20')
+    for s in range(30, 90, 10):         # only one side: the buffer stays bounded
+        m.put(0, s, s)
+    assert len(m.buffers[0]) == 4 and m.unmatched == 2
+    assert m.put(1, 80, 'b80') == (80, 'b80')
+    assert m.unmatched == 5 and not m.buffers[0]     # the older ones are discarded
+
+
+def test_loop_stats_counts_gaps_and_latency():
+    from mre_control.nodes.common import LoopStats
+    s = LoopStats(1_000_000)
+    for k in (0, 1, 2, 5, 6, 10):          # 2 + 3 samples missing
+        s.sample(k * 1_000_000, 200_000 + k * 1000)
+    w = s.window()
+    assert w['samples'] == 6 and w['dropped'] == 5
+    assert w['latency_max_ms'] == pytest.approx(0.21)
+    assert w['run_latency_p50_ms'] == pytest.approx(0.2025, rel=0.03)
+    quiet = LoopStats(1_000_000, latency=False)
+    quiet.sample(0, 123)
+    assert 'latency_p50_ms' not in quiet.window()
+
+
+def test_read_state_rejects_malformed_messages():
+    pytest.importorskip('rclpy')
+    from sensor_msgs.msg import JointState
+
+    from mre_control.nodes.common import read_state
+    good = JointState(name=['sprung', 'unsprung', 'road', 'mre_coil'],
+                      position=[1.0, 2.0, 3.0, 0.0], velocity=[4.0, 5.0, 6.0, 0.0],
+                      effort=[0.0, 0.0, 0.0, 1.5])
+    assert read_state(good) == (1.0, 4.0, 2.0, 5.0, 3.0, 1.5)
+    reordered = JointState(name=['mre_coil', 'road', 'unsprung', 'sprung'],
+                           position=[0.0, 3.0, 2.0, 1.0], velocity=[0.0, 6.0, 5.0, 4.0],
+                           effort=[1.5, 0.0, 0.0, 0.0])
+    assert read_state(reordered) == (1.0, 4.0, 2.0, 5.0, 3.0, 1.5)
+    assert read_state(JointState(name=['sprung'], position=[1.0])) is None
+    short = JointState(name=list(good.name), position=[1.0, 2.0], velocity=[0.0] * 4,
+                       effort=[0.0] * 4)
+    assert read_state(short) is None
+    bad = JointState(name=list(good.name), position=[float('inf'), 2.0, 3.0, 0.0],
+                     velocity=[0.0] * 4, effort=[0.0] * 4)
+    assert read_state(bad) is None
+
+
+@pytest.mark.parametrize('scenario, substeps, finite', [
+    ('random', 1, True), ('chirp', 3, True), ('bump', 2, False), ('iso_D', 1, False)])
+def test_road_sampler_equals_offline_road_nodes(scenario, substeps, finite):
+    cfg = config_from_settings(scenario, duration=2.5, settings=[f'substeps={substeps}'])
+    ref = road_nodes(cfg.road(), cfg.steps, cfg.dt, cfg.substeps)
+    rs = RoadSampler(cfg.road(), cfg.dt, substeps, cfg.steps if finite else 0, block=700)
+    m2 = 2 * substeps
+    got = np.array([rs.nodes(k) for k in range(cfg.steps)])
+    want = np.array([ref[m2 * k:m2 * k + m2 + 1] for k in range(cfg.steps)])
+    np.testing.assert_array_equal(got, want)
+    assert rs.displacement(7) == ref[7 * m2]
+
+
+def test_road_options_round_trip():
+    opts = parse_options('height=0.01, start=0,speed=5.5,road_class=C')
+    assert opts == {'height': 0.01, 'start': 0, 'speed': 5.5, 'road_class': 'C'}
+    assert parse_options(format_options(opts)) == opts
+    assert parse_options('') == {}
+    with pytest.raises(ParameterError, match='road'):
+        parse_options('height')
+
+
+def _args(**kw):
+    base = dict(set=[], scenario=None, strategy=None, rate=None, lockstep=False,
+                duration=None)
+    return argparse.Namespace(**{**base, **kw})
+
+
+def test_mre_run_settings_become_node_overrides():
+    from mre_control.cli_run import build_overrides
+    from mre_control.suite import default_params_file, read_params_file
+    base = read_params_file(default_params_file())
+    ov = build_overrides(_args(set=['k_sliding=5', 'nominal.k0a=2e4', 'road.start=0.2',
+                                    'lam=3', 'observer.c6=2', 'plant.ms=3', 'substeps=2'],
+                               strategy='passive', lockstep=True, scenario='sine'), base)
+    ctrl, obs, drv, plant = (ov[n] for n in ('switching_controller', 'hysteresis_observer',
+                                               'current_driver', 'plant_simulator'))
+    assert ctrl['k_sliding'] == 5.0 and isinstance(ctrl['k_sliding'], float)
+    assert ctrl['nominal.k0a'] == obs['nominal.k0a'] == drv['nominal.k0a'] == 2e4
+    assert ctrl['lam'] == obs['lam'] == 3.0 and obs['c6'] == 2.0
+    assert plant['road'] == 'start=0.2' and plant['plant.ms'] == 3.0
+    assert plant['substeps'] == 2 and plant['scenario'] == 'sine'
+    assert plant['duration'] == 5.0                      # the scenario's default
+    assert all(ov[n]['lockstep'] is True for n in ov)
+    assert plant['initial_current'] == 0.0 and plant['min_subscribers'] == 4
+    with pytest.raises(ParameterError, match='no_such_gain'):
+        build_overrides(_args(set=['no_such_gain=1']), base)
+    with pytest.raises(ParameterError, match='substeps'):
+        build_overrides(_args(set=['substeps=two']), base)

@@ -1,0 +1,164 @@
+"""The parameter tables, the params file and the launch file.
+
+config/mre_control.yaml and launch/suite.launch.py are generated from one table
+(mre_control/suite.py): the committed files must equal the generated text, and the
+params file's defaults must equal the core dataclasses' defaults.
+"""
+from __future__ import annotations
+
+import ast
+from dataclasses import fields
+from pathlib import Path
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from mre_control.core.controller import ControllerParams
+from mre_control.core.observer import ObserverParams
+from mre_control.core.params import PARAMETER_SETS, PlantParams
+from mre_control.nodes import specs as specs_mod
+from mre_control.suite import (
+    CONTROLLER,
+    DRIVER,
+    NODES,
+    OBSERVER,
+    PLANT,
+    REPO,
+    effective_params,
+    flatten,
+    read_params_file,
+    render_launch,
+    render_params,
+    specs_of,
+)
+
+PARAMS = REPO / 'config' / 'mre_control.yaml'
+LAUNCH = REPO / 'launch' / 'suite.launch.py'
+
+
+def test_committed_files_equal_the_generated_text():
+    assert PARAMS.read_text() == render_params(), 'run python -m mre_control.suite --write'
+    assert LAUNCH.read_text() == render_launch(), 'run python -m mre_control.suite --write'
+    check = subprocess.run([sys.executable, '-m', 'mre_control.suite', '--check'],
+                           capture_output=True, text=True, cwd=REPO, timeout=60)
+    assert check.returncode == 0, check.stdout + check.stderr
+
+
+def test_suite_module_does_not_import_rclpy():
+    code = ('import sys, mre_control.suite, mre_control.nodes.specs; '
+            'sys.exit("rclpy" in sys.modules)')
+    assert subprocess.run([sys.executable, '-c', code], timeout=60).returncode == 0
+
+
+def test_launch_file_starts_the_table_with_the_params_file():
+    tree = ast.parse(LAUNCH.read_text())
+    nodes = next(n for n in tree.body if isinstance(n, ast.Assign)
+                 and n.targets[0].id == 'NODES')
+    listed = [tuple(ast.literal_eval(e)) for e in nodes.value.elts]
+    assert listed == [(e.package, e.name) for e in NODES]
+    assert "'config', 'mre_control.yaml'" in LAUNCH.read_text()
+    assert 'generate_launch_description' in {f.name for f in tree.body
+                                             if isinstance(f, ast.FunctionDef)}
+
+
+def _file_values(node: str) -> dict:
+    doc = yaml.safe_load(PARAMS.read_text())
+    return {**flatten(doc['/**']['ros__parameters']), **flatten(doc[node]['ros__parameters'])}
+
+
+def test_params_file_lists_every_parameter_of_every_node():
+    doc = yaml.safe_load(PARAMS.read_text())
+    assert set(doc) == {'/**'} | {e.name for e in NODES}
+    for entry in NODES:
+        declared = {s.name for s in specs_of(entry.name)}
+        assert set(_file_values(entry.name)) >= declared, entry.name
+        own = set(flatten(doc[entry.name]['ros__parameters']))
+        assert own <= declared, own - declared
+
+
+def test_params_file_defaults_equal_the_core_dataclasses():
+    """Independent of the spec tables: read the YAML, compare with the dataclasses."""
+    plant, ctrl, obs = PlantParams(), ControllerParams(), ObserverParams()
+    c = _file_values(CONTROLLER)
+    for f in fields(ControllerParams):
+        assert c[f.name] == getattr(ctrl, f.name), f.name
+        assert type(c[f.name]) is type(getattr(ctrl, f.name)), f.name
+    o = _file_values(OBSERVER)
+    for f in fields(ObserverParams):
+        assert o[f.name] == getattr(obs, f.name), f.name
+    for node, prefix in ((CONTROLLER, 'nominal'), (OBSERVER, 'nominal'), (DRIVER, 'nominal'),
+                         (PLANT, 'plant')):
+        values = _file_values(node)
+        for f in fields(PlantParams):
+            assert values[f'{prefix}.{f.name}'] == getattr(plant, f.name), (node, f.name)
+            assert isinstance(values[f'{prefix}.{f.name}'], float)
+    d = _file_values(DRIVER)
+    assert d['i_max'] == ctrl.i_max and d['failsafe_current'] == 0.0
+    assert d['watchdog_timeout'] == pytest.approx(5.0 / _file_values(PLANT)['rate_hz'])
+    assert _file_values(PLANT)['rate_hz'] == 1000.0
+
+
+@pytest.mark.parametrize('node', [e.name for e in NODES])
+def test_every_spec_has_units_a_range_and_a_valid_default(node):
+    for s in specs_of(node):
+        assert len(s.description) > 20, s.name
+        if isinstance(s.default, float):
+            assert '[' in s.description, f'{s.name}: no units'
+            assert s.lo is not None and s.lo <= s.default <= s.hi, s.name
+        elif isinstance(s.default, int) and not isinstance(s.default, bool):
+            assert s.lo is not None and s.lo <= s.default <= s.hi, s.name
+        elif isinstance(s.default, str) and s.choices:
+            assert s.default in s.choices, s.name
+    structural = {'rate_hz', 'qos_depth', 'lockstep', 'substeps', 'rbf_count', 'scenario',
+                  'duration', 'form'}
+    for s in specs_of(node):
+        if s.name in structural:
+            assert s.read_only, s.name
+
+
+def test_every_core_field_is_a_parameter():
+    names = {n: {s.name for s in specs_of(n)} for n in (PLANT, OBSERVER, CONTROLLER, DRIVER)}
+    assert {f.name for f in fields(ControllerParams)} <= names[CONTROLLER]
+    assert {f.name for f in fields(ObserverParams)} <= names[OBSERVER]
+    for node in (OBSERVER, CONTROLLER, DRIVER):
+        assert {f'nominal.{f.name}' for f in fields(PlantParams)} <= names[node]
+    assert {f'plant.{f.name}' for f in fields(PlantParams)} <= names[PLANT]
+
+
+def test_named_parameter_sets_fit_the_ros_ranges():
+    by_name = {s.name: s for s in specs_mod.plant_field_specs('plant', 'x')}
+    for pset in PARAMETER_SETS.values():
+        for key, value in pset.as_dict().items():
+            s = by_name[f'plant.{key}']
+            assert s.lo <= value <= s.hi, key
+
+
+@pytest.mark.ros
+def test_effective_params_resolve_like_rclpy(tmp_path: Path):
+    """A node section beats /** whatever the file order; later files win otherwise: the
+    resolution `mre run` predicts is the one rclpy applies."""
+    import rclpy
+    from rclpy.context import Context
+
+    from mre_control.nodes.switching_controller import SwitchingControllerNode
+    from mre_control.suite import write_params_file
+    base = read_params_file(PARAMS)
+    over = {'/**': {'k_sliding': 1.0, 'lam': 3.0}, CONTROLLER: {'c1': 7.0}}
+    eff = effective_params([base, over])
+    assert eff[CONTROLLER]['k_sliding'] == 10.0       # the file's node section wins
+    assert eff[CONTROLLER]['lam'] == 3.0 and eff[OBSERVER]['lam'] == 3.0
+    assert eff[CONTROLLER]['c1'] == 7.0
+    path = tmp_path / 'over.yaml'
+    write_params_file(path, over)
+    ctx = Context()
+    rclpy.init(context=ctx, args=['--ros-args', '--params-file', str(PARAMS),
+                                  '--params-file', str(path)])
+    try:
+        node = SwitchingControllerNode(context=ctx)
+        got = {name: node.get_parameter(name).value for name in node.specs}
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    assert got == eff[CONTROLLER]

@@ -1,0 +1,164 @@
+"""switching_controller in-process: stamp matching, the core's numbers, live tuning."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+
+pytestmark = pytest.mark.ros
+
+T0 = 2_000_000_000_000
+DT_NS = 1_000_000
+
+# (xs, vs, xu, vu, phi_hat): a plausible short stretch of a bump response
+SAMPLES = [(0.0005 * k, 0.02 - 0.004 * k, 0.0002 * k, 0.01 - 0.003 * k, 0.1 * k - 0.2)
+           for k in range(8)]
+
+
+@pytest.fixture
+def controller(ros):
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import JointState
+
+    from mre_control.nodes.common import TOPICS, command_qos, sensor_qos
+    from mre_control.nodes.switching_controller import SwitchingControllerNode
+    node = ros.add(SwitchingControllerNode(context=ros.context))
+    forces = ros.collect(WrenchStamped, TOPICS['force'], command_qos())
+    states = ros.collect(JointState, TOPICS['controller_state'], command_qos())
+    assert ros.spin_until(lambda: node.state_sub is not None), 'never subscribed'
+    state_pub = ros.publisher(JointState, TOPICS['state'], sensor_qos())
+    hyst_pub = ros.publisher(WrenchStamped, TOPICS['hysteresis'], sensor_qos())
+    return node, state_pub, hyst_pub, forces, states
+
+
+def _step(ros, msgs, ctl, k, sample, hysteresis_first=False, expect=True):
+    _, state_pub, hyst_pub, forces, states = ctl
+    xs, vs, xu, vu, phi = sample
+    n = len(forces)
+    pubs = [(state_pub, msgs.state(T0 + k * DT_NS, xs, vs, xu, vu)),
+            (hyst_pub, msgs.wrench(T0 + k * DT_NS, phi))]
+    for pub, msg in (reversed(pubs) if hysteresis_first else pubs):
+        pub.publish(msg)
+        ros.spin_for(0.01)
+    ok = ros.spin_until(lambda: len(forces) > n and len(states) > n,
+                        timeout=5.0 if expect else 0.3)
+    assert ok == expect
+    return (forces[-1], states[-1]) if expect else None
+
+
+def test_force_equals_the_core_in_either_arrival_order(ros, msgs, controller):
+    from mre_control.core.controller import ControllerParams, SwitchingController
+    from mre_control.core.params import PlantParams
+    from mre_control.nodes.common import CONTROLLER_STATE_NAMES, stamp_to_ns
+    ref = SwitchingController(ControllerParams(), PlantParams(), 1e-3)
+    commanded = []
+    for k, sample in enumerate(SAMPLES):
+        force, cstate = _step(ros, msgs, controller, k, sample, hysteresis_first=k % 2 == 1)
+        out = ref.step(*sample)
+        assert stamp_to_ns(force.header.stamp) == T0 + k * DT_NS
+        assert stamp_to_ns(cstate.header.stamp) == T0 + k * DT_NS
+        assert force.wrench.force.z == out.force
+        assert list(cstate.name) == list(CONTROLLER_STATE_NAMES)
+        values = dict(zip(cstate.name, cstate.position))
+        assert values['eta'] == out.eta and values['S'] == out.s
+        assert values['b1_hat'] == ref.state.b1 and values['xi'] == ref.state.xi
+        assert values['eps_hat'] == ref.state.eps and values['u_max'] == out.u_max
+        commanded.append(out.force)
+    assert any(f != 0.0 for f in commanded)     # not a trivially zero stretch
+
+
+def test_unmatched_and_bad_inputs_give_no_command(ros, msgs, controller):
+    node, state_pub, hyst_pub, forces, _ = controller
+    state_pub.publish(msgs.state(T0, 0.001, 0.01, 0.0, 0.0))
+    hyst_pub.publish(msgs.wrench(T0 + DT_NS, 0.5))           # another stamp
+    hyst_pub.publish(msgs.wrench(T0, math.inf))               # rejected
+    ros.spin_for(0.3)
+    assert forces == []
+    assert node.stats.totals['rejected'] == 1
+
+
+def _all_params(node):
+    return {name: node.get_parameter(name).value for name in node.specs}
+
+
+@pytest.mark.parametrize('name, value, reason', [
+    ('k_sliding', -1.0, 'out of range'),                 # rclpy range
+    ('passive_current', 9.0, 'passive_current'),         # core: must be <= i_max
+    ('i_max', 1.0, 'passive_current'),                   # the same rule from the other side
+    ('strategy', 'bang_bang', 'strategy'),               # not a strategy
+    ('k_sliding', 5, 'type'),                            # integer for a double
+    ('rbf_count', 9, 'read-only'),                       # structural
+    ('nominal.alpha_a', 0.99, 'alpha'),                  # core: alpha(I) < 1 at i_max
+])
+def test_invalid_set_is_refused_and_changes_nothing(ros, controller, name, value, reason):
+    node = controller[0]
+    if name == 'i_max':
+        assert node.set_parameters([Parameter('passive_current', value=3.0)])[0].successful
+    before = _all_params(node)
+    params_before, nominal_before = node.core.params, node.core.nominal
+    result = node.set_parameters([Parameter(name, value=value)])[0]
+    assert result.successful is False
+    assert reason in result.reason, result.reason
+    assert _all_params(node) == before
+    assert node.core.params is params_before and node.core.nominal is nominal_before
+
+
+def test_atomic_set_is_all_or_nothing(ros, controller):
+    node = controller[0]
+    before = _all_params(node)
+    result = node.set_parameters_atomically([Parameter('k_sliding', value=3.0),
+                                             Parameter('passive_current', value=9.0)])
+    assert result.successful is False and 'passive_current' in result.reason
+    assert _all_params(node) == before
+    ok = node.set_parameters_atomically([Parameter('i_max', value=2.0),
+                                         Parameter('passive_current', value=1.5)])
+    assert ok.successful
+    assert node.core.params.i_max == 2.0 and node.core.params.passive_current == 1.5
+
+
+def test_k_sliding_takes_effect_at_the_next_step(ros, msgs, controller):
+    from mre_control.core.controller import ControllerParams, control_step
+    from mre_control.core.params import PlantParams
+    node = controller[0]
+    for k, sample in enumerate(SAMPLES[:4]):
+        _step(ros, msgs, controller, k, sample)
+    memory = node.core.state
+    assert node.set_parameters([Parameter('k_sliding', value=5.0)])[0].successful
+    force, _ = _step(ros, msgs, controller, 4, SAMPLES[4])
+    xs, vs, xu, vu, phi = SAMPLES[4]
+    _, new = control_step((xs, vs, xu, vu), phi, memory, ControllerParams(k_sliding=5.0),
+                          PlantParams(), 1e-3)
+    _, old = control_step((xs, vs, xu, vu), phi, memory, ControllerParams(), PlantParams(), 1e-3)
+    assert force.wrench.force.z == new.force
+    assert new.u_a != old.u_a
+
+
+@pytest.mark.parametrize('strategy', ['adaptive', 'ann', 'skyhook', 'groundhook', 'passive'])
+def test_strategy_switch_keeps_the_memory(ros, msgs, controller, strategy):
+    """A live switch commands what the new law demands from the same memory: no reset,
+    no jump beyond the new law's own output."""
+    from mre_control.core.controller import ControllerParams, control_step
+    from mre_control.core.params import PlantParams
+    node = controller[0]
+    for k, sample in enumerate(SAMPLES[:5]):
+        _step(ros, msgs, controller, k, sample)
+    memory = node.core.state
+    assert node.set_parameters([Parameter('strategy', value=strategy)])[0].successful
+    force, cstate = _step(ros, msgs, controller, 5, SAMPLES[5])
+    xs, vs, xu, vu, phi = SAMPLES[5]
+    new_memory, expected = control_step((xs, vs, xu, vu), phi, memory,
+                                        ControllerParams(strategy=strategy), PlantParams(), 1e-3)
+    assert force.wrench.force.z == expected.force
+    # the adaptive memory was not reset to its initial values
+    assert memory.b1 != ControllerParams().b1_hat0
+    np.testing.assert_array_equal(node.core.state.w, new_memory.w)
+    assert node.core.state.b1 == new_memory.b1
+    # switching back continues from the carried memory too
+    assert node.set_parameters([Parameter('strategy', value='proposed')])[0].successful
+    force, _ = _step(ros, msgs, controller, 6, SAMPLES[6])
+    xs, vs, xu, vu, phi = SAMPLES[6]
+    _, back = control_step((xs, vs, xu, vu), phi, new_memory, ControllerParams(),
+                           PlantParams(), 1e-3)
+    assert force.wrench.force.z == back.force

@@ -1,0 +1,68 @@
+"""The four nodes through the ROS graph (in one process, on one executor), in lockstep,
+equal `mre simulate` of the same settings sample for sample: every column of
+timeseries.csv, bit for bit."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+
+pytestmark = pytest.mark.ros
+
+CASES = {
+    'bump/proposed': ({'scenario': 'bump', 'road': 'start=0.1'}, {}),
+    'sine/skyhook/substeps': ({'scenario': 'sine', 'substeps': 2}, {'strategy': 'skyhook'}),
+    'random/adaptive/literal': ({'scenario': 'random', 'plant_set': 'table1_literal_si'},
+                                {'strategy': 'adaptive', 'k_sliding': 4.0}),
+    'chirp/passive': ({'scenario': 'chirp'}, {'strategy': 'passive', 'passive_current': 1.5}),
+}
+
+
+def _run(ros, plant: dict, controller: dict, duration: float = 0.5):
+    from mre_control.nodes.run_monitor import RunMonitorNode
+    from mre_control.suite import (
+        CONTROLLER,
+        NODES,
+        PLANT,
+        default_params_file,
+        effective_params,
+        node_class,
+        read_params_file,
+    )
+    overrides = {PLANT: {'lockstep': True, 'duration': duration, 'min_subscribers': 4,
+                         **plant},
+                 CONTROLLER: controller, '/**': {'lockstep': True}}
+    if controller.get('strategy') == 'passive':
+        overrides[PLANT]['initial_current'] = controller['passive_current']
+    params = effective_params([read_params_file(default_params_file()), overrides])
+    monitor = ros.add(RunMonitorNode(1000.0, context=ros.context))
+    nodes = {}
+    for entry in NODES:
+        values = params[entry.name]
+        nodes[entry.name] = ros.add(node_class(entry)(
+            context=ros.context,
+            parameter_overrides=[Parameter(k, value=v) for k, v in values.items()]))
+    assert ros.spin_until(monitor.inputs_matched, timeout=10.0)
+    monitor.subscribe_state()
+    plant_node = nodes[PLANT]
+    assert ros.spin_until(lambda: plant_node.finished, timeout=30.0)
+    ros.spin_for(0.1)
+    return params, plant_node, monitor.columns()
+
+
+@pytest.mark.parametrize('case', sorted(CASES))
+def test_lockstep_graph_equals_simulate(ros, case):
+    from mre_control.simulation import COLUMNS, simulate
+    from mre_control.suite import config_from_params
+    plant, controller = CASES[case]
+    params, plant_node, (cols, summary) = _run(ros, plant, controller)
+    reference = simulate(config_from_params(params))
+    assert summary['samples'] == 500 and summary['state_gaps'] == 0
+    assert not any(summary['missing'].values()), summary
+    assert plant_node.counters['timeouts'] == 0
+    for name in COLUMNS:
+        np.testing.assert_array_equal(cols[name], reference.columns[name], err_msg=name)
+    # not a trivial run: the plant moved and the coil was driven
+    assert np.max(np.abs(reference.columns['xs'])) > 1e-5
+    if controller.get('strategy') != 'passive':
+        assert np.ptp(reference.columns['current']) > 0.1
