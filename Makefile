@@ -12,7 +12,7 @@ PYTEST_ARGS ?=
 .PHONY: help venv demo test bench clean distclean
 
 help:
-	@echo 'make demo       offline comparison run (sets up .venv first)'
+	@echo 'make demo       the node suite on the bump, recorded and reported (sets up .venv)'
 	@echo 'make test       the test suite (sets up .venv first)'
 	@echo 'make bench      timing benchmarks'
 	@echo 'make venv       create/update .venv only'
@@ -30,8 +30,13 @@ $(STAMP): requirements.txt requirements-dev.txt setup.py setup.cfg package.xml
 	$(VENV)/bin/python -m pip install --no-build-isolation -e .
 	@touch $@
 
+# The main job: the node suite in real time on the bump, recorded to a bag; then the
+# report (metrics and figures) read back from that bag.
 demo: $(STAMP)
-	$(VENV)/bin/mre simulate --compare --scenario bump --duration 5 --out out/demo
+	@domain=$${ROS_DOMAIN_ID:-$$((100 + $$$$ % 101))}; \
+	ROS_DOMAIN_ID="$$domain" $(VENV)/bin/mre run --scenario bump --strategy proposed \
+		--duration 5 --out out/demo
+	$(VENV)/bin/mre report out/demo/bag --out out/demo/report
 
 # Tests get a private ROS log dir (kept only on failure), a private DDS domain
 # (100..200 from the shell's PID unless ROS_DOMAIN_ID is set) and localhost-only
