@@ -180,7 +180,9 @@ switching_controller:
     c_ground: 1500.0
 current_driver:
   ros__parameters:
-    # Watchdog [s]: with no force command for this long while samples keep arriving, the driver commands failsafe_current (default 5 control periods at 1 kHz; 0 disables). (range [0.0, 10.0])
+    # Largest change of the commanded current [A/s] (the coil's dI/dt limit); 0 disables it (the default: the driver then equals the offline loop exactly). (range [0.0, 1000000.0])
+    slew_rate: 0.0
+    # Watchdog [s] (real time only; armed by the first force command): with no valid force command for this long, a wall-clock timer (every watchdog_timeout/2) commands failsafe_current until commands return (default 5 control periods at 1 kHz). (range [0.0001, 10.0])
     watchdog_timeout: 0.005
-    # Current commanded when the watchdog trips [A], in [0, i_max]. 0 A de-energises the coil: the MRE's softest passive state, which needs no power and no working controller. (range [0.0, 100.0])
+    # Current commanded when the watchdog trips and on shutdown [A], in [0, i_max]. 0 A de-energises the coil: the MRE's softest passive state, which is stable, needs no power and no working controller, and is what the absorber does if the supply fails. (range [0.0, 100.0])
     failsafe_current: 0.0

@@ -274,7 +274,7 @@ def run_command(args: argparse.Namespace) -> int:
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     ctx = Context()
     rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
-    monitor = RunMonitorNode(rate, context=ctx)
+    monitor = RunMonitorNode(rate, lockstep=bool(p['lockstep']), context=ctx)
     executor = make_executor(ctx)
     executor.add_node(monitor)
     procs: list[Process] = []

@@ -1,14 +1,15 @@
 """What the ``live_bridge`` node forwards, and how, without rclpy.
 
-The bridge samples instead of following every message: each topic has a best-effort,
-keep-last reader of depth 1 (``/diagnostics``: :data:`DIAGNOSTICS_DEPTH`) that nothing
-spins, and one timer at ``max_rate_hz`` takes what is in each reader and forwards it.
-So the bridge costs the suite one more best-effort reader per topic (the publisher
-writes one more copy) and a Python call per topic per tick, whatever the control rate;
-the middleware overwrites the samples in between (``decimated``, counted from the
-publisher's sequence numbers). A viewer that cannot keep up costs nothing more: the
-Foxglove server keeps at most ``message_backlog`` messages per client and drops the
-oldest (measured in docs/live.md).
+The bridge samples instead of following every message. A topic that a viewer watches
+has a best-effort, keep-last reader of depth 1 (``/diagnostics``:
+:data:`DIAGNOSTICS_DEPTH`) that nothing spins, and one timer at ``max_rate_hz`` takes
+what is in each reader and forwards it. So the bridge's Python work is
+``watched topics x max_rate_hz`` calls a second whatever the control rate, and the
+suite pays one more best-effort reader per watched topic (its publisher writes one more
+copy); a topic nobody watches has no reader at all. The middleware overwrites the
+samples between two ticks (``decimated``, counted from the publisher's sequence
+numbers). A viewer that cannot keep up costs nothing more: the Foxglove server keeps at
+most ``message_backlog`` messages per client and drops the oldest (docs/live.md).
 """
 from __future__ import annotations
 
@@ -65,17 +66,19 @@ def known_type(topic: str) -> str | None:
 
 
 Take = Callable[[], 'tuple[bytes, Mapping[str, Any]] | None']
+"""``() -> (cdr_bytes, info) | None``: the next sample of a reader."""
 Log = Callable[[bytes, int], None]
 
 
 class Forwarder:
     """Forward one topic: take up to ``depth`` samples from its reader, log each to the
-    channel if a viewer is subscribed.
+    channel if a viewer is subscribed. Without a reader (``take`` None: nobody watches
+    the channel) a tick does nothing.
 
     Parameters
     ----------
     spec : ChannelSpec
-    take : callable
+    take : callable or None
         ``() -> (cdr_bytes, info) | None``: the reader's next sample (rclpy's
         ``take_message`` with ``raw=True``; ``info`` has ``source_timestamp`` [ns] and
         ``publication_sequence_number``).
@@ -85,7 +88,7 @@ class Forwarder:
         True while at least one viewer is subscribed to the channel.
     """
 
-    def __init__(self, spec: ChannelSpec, take: Take, log: Log,
+    def __init__(self, spec: ChannelSpec, take: Take | None, log: Log,
                  has_sinks: Callable[[], bool]):
         self.spec = spec
         self.take = take
@@ -97,10 +100,17 @@ class Forwarder:
         self.bytes = 0
         self._last_seq: int | None = None
 
+    def attach(self, take: Take | None) -> None:
+        """Take from a new reader (None: no reader); sequence gaps restart."""
+        self.take = take
+        self._last_seq = None
+
     def tick(self) -> int:
         """Take and forward what the reader holds (at most ``depth`` samples); return
         how many were taken."""
         n = 0
+        if self.take is None:
+            return 0
         while n < self.spec.depth:
             got = self.take()
             if got is None:

@@ -231,7 +231,7 @@ class TopModel:
 
 
 # -- rendering ----------------------------------------------------------------------------
-_COLUMNS = (('node', 22, '<'), ('status', 6, '<'), ('rate Hz', 8, '>'),
+_COLUMNS = (('node', 21, '<'), ('status', 6, '<'), ('rate Hz', 8, '>'),
             ('p50 ms', 7, '>'), ('p99 ms', 7, '>'), ('dropped', 7, '>'), ('late', 5, '>'),
             ('rejected', 8, '>'), ('age s', 5, '>'), ('other', 0, '<'))
 
@@ -285,6 +285,7 @@ def render(snap: Snapshot, width: int = 120, color: bool = False) -> str:
     lines.append(f'  RMS sprung acceleration  {_fmt_fixed(r.rms_acc_s, ".4g"):>10} m/s^2')
     lines.append(f'  peak deflection |xs-xu|  {_fmt_fixed(r.peak_deflection, ".4g"):>10} m')
     lines.append(f'  RMS current              {_fmt_fixed(r.rms_current, ".4g"):>10} A')
+    lines = [line.rstrip() for line in lines]
     return '\n'.join(line if len(line) <= width or '\x1b' in line else line[:width]
                      for line in lines) + '\n'
 

@@ -68,10 +68,17 @@ sample and its memory after the step (as `mre simulate` logs them)."""
 # --- QoS ------------------------------------------------------------------------------
 
 
-def sensor_qos(depth: int = DEFAULT_DEPTH) -> QoSProfile:
-    """Sensor data (state, acceleration, truth, hysteresis): best effort, keep last."""
+def sensor_qos(depth: int = DEFAULT_DEPTH, reliable: bool = False) -> QoSProfile:
+    """Sensor data (state, acceleration, truth, hysteresis): best effort, keep last.
+
+    ``reliable=True`` is for lockstep runs, which are meant to be lossless and exact: the
+    publishers then offer reliable delivery (best-effort readers still match), and a
+    reliable reader (the run monitor) gets every sample even on a loaded machine, where
+    best effort lost 31 of 500 samples in a test.
+    """
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.BEST_EFFORT,
+                      reliability=(ReliabilityPolicy.RELIABLE if reliable
+                                   else ReliabilityPolicy.BEST_EFFORT),
                       durability=DurabilityPolicy.VOLATILE)
 
 
@@ -447,9 +454,12 @@ def spin_nodes(executor, nodes: Sequence[Node], context=None,
         executor.spin_once(timeout_sec=timeout_sec)
 
 
-def _stopping(wait: float = 1.0) -> bool:
+def _stopping(wait: float = 1.0, signalled: threading.Event | None = None) -> bool:
     """True if the default context is shutting down (rclpy's signal handling shuts it
-    down from another thread, a moment after the signal): wait up to ``wait`` s."""
+    down from another thread, a moment after the signal): wait up to ``wait`` s. With
+    ``stop_hooks`` (see :func:`run_nodes`) a received signal counts as stopping."""
+    if signalled is not None and signalled.is_set():
+        return True
     deadline = time.monotonic() + wait
     while rclpy.ok():
         if time.monotonic() >= deadline:
@@ -458,14 +468,20 @@ def _stopping(wait: float = 1.0) -> bool:
     return True
 
 
-def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None
-              ) -> int:
+def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None,
+              stop_hooks: bool = False) -> int:
     """``main()`` of the suite's executables: init, build the nodes, spin them on one
     executor, shut down cleanly; return the exit code.
 
     rclpy's signal handlers (installed by ``rclpy.init``) turn SIGINT and SIGTERM into a
     context shutdown, which ends the spin loop; KeyboardInterrupt is caught as well.
     A node that cannot start (an invalid parameter) exits with code 2 and the reason.
+
+    ``stop_hooks``: a node's ``on_shutdown()`` must still publish (the driver's fail-safe
+    current). rclpy's handlers shut the context down before any Python code runs, so
+    instead SIGINT/SIGTERM set a flag that ends the spin loop; ``on_shutdown`` then runs
+    on a live context and the context is shut down afterwards. A second signal
+    interrupts the clean-up (EXIT_GRACE still bounds it).
     """
     try:                # `kill -USR1 <pid>` prints every thread's stack (a hung node)
         import faulthandler
@@ -473,7 +489,23 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
         faulthandler.register(signal.SIGUSR1, all_threads=True)
     except (AttributeError, ValueError, RuntimeError):
         pass
-    rclpy.init(args=args)
+    signalled: threading.Event | None = None
+    if stop_hooks:
+        import signal
+
+        from rclpy.signals import SignalHandlerOptions
+        signalled = threading.Event()
+
+        def _on_signal(signum: int, frame: Any) -> None:
+            if signalled.is_set():
+                raise KeyboardInterrupt
+            signalled.set()
+
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, _on_signal)
+    else:
+        rclpy.init(args=args)
     nodes: list[Node] = []
     executor = None
     code = 0
@@ -486,19 +518,20 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
             code = 2
             return code
         except Exception:  # noqa: BLE001
-            if not _stopping():
+            if not _stopping(signalled=signalled):
                 raise
             return code         # SIGINT/SIGTERM while starting: a clean stop
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
         try:
-            spin_nodes(executor, nodes)
+            spin_nodes(executor, nodes,
+                       should_stop=signalled.is_set if signalled is not None else None)
         except Exception:  # noqa: BLE001
             # A signal shuts the context down while a callback may be publishing
             # ("publisher's context is invalid"), or the executor may trip over the
             # signal's guard condition: that is a clean stop; anything else is a bug.
-            if not _stopping():
+            if not _stopping(signalled=signalled):
                 raise
         code = max([int(getattr(n, 'exit_code', 0)) for n in nodes] or [0])
     except (KeyboardInterrupt, ExternalShutdownException):

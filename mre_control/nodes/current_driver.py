@@ -6,11 +6,27 @@ by stamp, and publishes ``/mre/current_cmd`` (JointState ``mre_coil``, ``effort`
 I_k [A] in [0, i_max]) with the sample's stamp:
 ``I_k = inverse_current(u_k, x_k, v_k, nominal, i_max, i_prefer=I_{k-1})``.
 
-Watchdog (real time only): when samples keep arriving but no force command has come for
-``watchdog_timeout`` seconds, every new sample is answered with ``failsafe_current``
-(default 0 A: a de-energised coil is the absorber's softest passive state, reached
-without power or a working controller) until commands return. In lockstep the plant's
-``lockstep_timeout`` plays that role.
+Safety (:class:`mre_control.core.safety.CurrentGuard`): every published current is
+clamped to [0, i_max] and, if ``slew_rate`` > 0, slew-limited (0, the default, leaves
+the inverse model's value untouched, so lockstep equals the offline loop exactly). The
+guard's clock is the sample stamp in lockstep (simulated time) and the node clock in
+real time.
+
+Watchdog (real time only): a wall-clock timer (every ``watchdog_timeout``/2) checks
+that a valid force command has arrived within ``watchdog_timeout``; if not, it
+publishes ``failsafe_current`` (stamped with the current time: there is no sample) at
+every check until commands return, and /diagnostics goes WARN (``watchdog``: trips).
+It is armed by the first valid force command, so a loop that has not started yet (the
+plant waiting for its subscribers, the passive strategy's initial current) is left
+alone. In lockstep it is off: the plant waits for each current by design, and its
+``lockstep_timeout`` plays that role. Default 0 A: a de-energised coil is the
+absorber's softest passive state, stable, reached without power or a working
+controller, and what the absorber does if the supply fails.
+
+Shutdown (SIGINT, SIGTERM): ``main()`` runs the node with ``run_nodes(stop_hooks=True)``
+so :meth:`CurrentDriverNode.on_shutdown` publishes the fail-safe current once (and waits
+briefly for it to be acknowledged) before the context goes down (real time only: a
+lockstep run is a simulation whose recording must equal the offline loop's).
 """
 from __future__ import annotations
 
@@ -26,6 +42,7 @@ from sensor_msgs.msg import JointState
 from mre_control.core.errors import ParameterError
 from mre_control.core.inverse import inverse_current
 from mre_control.core.params import PlantParams
+from mre_control.core.safety import CurrentGuard, CurrentGuardParams
 from mre_control.nodes.common import (
     ACCEPTED,
     COIL_NAMES,
@@ -51,18 +68,16 @@ from mre_control.nodes.specs import driver_specs
 
 
 class DriverSettings:
-    """The driver's validated settings (nominal model, limit, watchdog)."""
+    """The driver's validated settings (nominal model, the guard's limits)."""
 
     def __init__(self, values: dict[str, Any]):
         self.nominal = PlantParams(**group(values, 'nominal'))
-        self.i_max = float(values['i_max'])
-        if not self.i_max > 0.0:
-            raise ParameterError('i_max', self.i_max, '> 0 A')
-        self.failsafe_current = float(values['failsafe_current'])
-        if not 0.0 <= self.failsafe_current <= self.i_max:
-            raise ParameterError('failsafe_current', self.failsafe_current,
-                                 f'in [0, i_max={self.i_max}] A')
-        self.watchdog_ns = int(float(values['watchdog_timeout']) * 1e9)
+        self.guard = CurrentGuardParams(
+            i_max=float(values['i_max']), slew_rate=float(values['slew_rate']),
+            watchdog_timeout=float(values['watchdog_timeout']),
+            failsafe_current=float(values['failsafe_current']))
+        self.i_max = self.guard.i_max
+        self.failsafe_current = self.guard.failsafe_current
 
 
 class CurrentDriverNode(Node):
@@ -81,13 +96,77 @@ class CurrentDriverNode(Node):
         self._out = JointState(name=list(COIL_NAMES))
         self.matcher = StampMatcher()
         self.last_current: float | None = None
-        self._last_force_mono: int | None = None
-        self.tripped = False
+        self.guard: CurrentGuard | None = None    # made at the first sample (I_{-1})
+        self._stopped = False
+        self._origin_ns: int | None = None
         self.stats = LoopStats(self.dt_ns, latency=not v['lockstep'])
         self.diagnostics = Diagnostics(self, self.stats, level=self._level, extra=self._extra)
         self.state_sub = self.force_sub = None
         self._gate = WhenMatched(self, [self.pub], self._subscribe)
+        self.watchdog_timer = None
+        self._arm_watchdog()
         self.add_on_set_parameters_callback(self._on_set)
+
+    @property
+    def tripped(self) -> bool:
+        return self.guard is not None and self.guard.tripped
+
+    def _arm_watchdog(self) -> None:
+        """(Re)create the watchdog timer for the current watchdog_timeout (real time)."""
+        if self.lockstep:
+            return
+        if self.watchdog_timer is not None:
+            self.destroy_timer(self.watchdog_timer)
+        self.watchdog_timer = self.create_timer(
+            self.settings.guard.watchdog_timeout / 2.0, self._on_watchdog)
+
+    def _now(self, stamp: int) -> float:
+        """The guard's clock [s]: sample stamps in lockstep, the node clock otherwise."""
+        return self._seconds(stamp if self.lockstep else now_ns(self))
+
+    def _seconds(self, ns: int) -> float:
+        """Seconds since the guard's origin (full float precision for the slew steps)."""
+        if self._origin_ns is None:
+            self._origin_ns = ns
+        return (ns - self._origin_ns) / 1e9
+
+    def _on_watchdog(self) -> None:
+        guard = self.guard
+        if guard is None or self._stopped:
+            return
+        was = guard.tripped
+        t = now_ns(self)
+        current = guard.poll(self._seconds(t))
+        if current is None:
+            return
+        if not was:
+            self.stats.count('watchdog_trips')
+            self.get_logger().error(
+                f'watchdog: no force command for {guard.params.watchdog_timeout:g} s; '
+                f'commanding failsafe_current={guard.params.failsafe_current} A')
+        self._publish(t, current)
+
+    def on_shutdown(self) -> None:
+        """Publish the fail-safe current once (called by run_nodes before the context
+        shuts down), then wait briefly until the subscribers have it. Not in lockstep:
+        there the stamps are simulated time and the plant is simulated; a wall-clock
+        stamped message would be a foreign sample in the run's recording (which must
+        equal the offline golden bag)."""
+        if self._stopped:
+            return
+        self._stopped = True
+        if self.lockstep:
+            return
+        t = now_ns(self)
+        current = (self.guard.failsafe(self._seconds(t)) if self.guard is not None
+                   else self.settings.failsafe_current)
+        self._publish(t, current)
+        self.get_logger().info(f'stopping: commanded failsafe_current={current} A')
+        try:
+            from rclpy.duration import Duration
+            self.pub.wait_for_all_acked(Duration(seconds=0.5))
+        except Exception:  # noqa: BLE001 - best effort (best-effort QoS, old rclpy)
+            pass
 
     def _subscribe(self) -> None:
         depth = int(self.values['qos_depth'])
@@ -102,18 +181,26 @@ class CurrentDriverNode(Node):
             settings = DriverSettings(cand)
         except (ParameterError, TypeError, ValueError) as exc:
             return refused(exc)
+        rearm = settings.guard.watchdog_timeout != self.settings.guard.watchdog_timeout
         self.values = cand
         self.settings = settings
+        if self.guard is not None:
+            self.guard.params = settings.guard
+        if rearm:
+            self._arm_watchdog()
         return ACCEPTED
 
     def _extra(self) -> dict[str, Any]:
-        return {'tripped': self.tripped, 'unmatched': self.matcher.unmatched,
+        return {'tripped': self.tripped, 'watchdog': self.guard.trips if self.guard else 0,
+                'unmatched': self.matcher.unmatched,
                 'current_a': self.last_current if self.last_current is not None else 0.0}
 
     def _level(self, values: dict[str, Any]) -> tuple[bytes, str]:
         from diagnostic_msgs.msg import DiagnosticStatus
         if self.tripped:
-            return DiagnosticStatus.ERROR, 'watchdog: no force command, failsafe current'
+            return (DiagnosticStatus.WARN,
+                    'watchdog: no force command, failsafe_current '
+                    f'{self.settings.failsafe_current:g} A')
         return default_level(values)
 
     def _publish(self, stamp: int, current: float) -> None:
@@ -128,27 +215,16 @@ class CurrentDriverNode(Node):
             self.stats.count('rejected')
             return
         stamp = stamp_to_ns(msg.header.stamp)
-        if self.last_current is None:
-            self.last_current = sample[5]    # I_{-1}: what the plant holds at the start
+        if self.guard is None:      # I_{-1}: what the plant holds at the start
+            self.guard = CurrentGuard(self.settings.guard, sample[5], self._now(stamp))
+            self.last_current = self.guard.current
         self._put(0, stamp, (sample[0] - sample[2], sample[1] - sample[3]))
-        s = self.settings
-        if (not self.lockstep and s.watchdog_ns > 0 and self._last_force_mono is not None
-                and stamp > (self.matcher.last or 0)
-                and time.monotonic_ns() - self._last_force_mono > s.watchdog_ns):
-            if not self.tripped:
-                self.tripped = True
-                self.stats.count('watchdog_trips')
-                self.get_logger().error(
-                    f'watchdog: no force command for {s.watchdog_ns / 1e9:g} s; commanding '
-                    f'failsafe_current={s.failsafe_current} A')
-            self._publish(stamp, s.failsafe_current)
 
     def _on_force(self, msg: WrenchStamped) -> None:
         u = msg.wrench.force.z
         if not (u == u and abs(u) != float('inf')):
             self.stats.count('rejected')
             return
-        self._last_force_mono = time.monotonic_ns()
         self._put(1, stamp_to_ns(msg.header.stamp), u)
 
     def _put(self, i: int, stamp: int, value: Any) -> None:
@@ -166,18 +242,19 @@ class CurrentDriverNode(Node):
         t_start = time.perf_counter_ns()
         (x, v), u = got
         s = self.settings
-        if self.tripped:
-            self.tripped = False
+        guard = self.guard
+        assert guard is not None        # made by the first state sample, before any match
+        if guard.tripped:
             self.get_logger().info('watchdog: force commands are back')
-        current = float(inverse_current(u, x, v, s.nominal, s.i_max, self.last_current))
-        current = min(max(current, 0.0), s.i_max)
+        wanted = float(inverse_current(u, x, v, s.nominal, s.i_max, self.last_current))
+        current = guard.command(wanted, self._now(stamp))
         self._publish(stamp, current)
         self.stats.sample(stamp, recv - stamp, time.perf_counter_ns() - t_start)
 
 
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of the ``current_driver`` executable."""
-    return run_nodes([CurrentDriverNode], args)
+    return run_nodes([CurrentDriverNode], args, stop_hooks=True)
 
 
 if __name__ == '__main__':

@@ -66,7 +66,8 @@ class HysteresisObserverNode(Node):
         self.core = HysteresisObserver(observer_params(v), PlantParams(**group(v, 'nominal')),
                                        self.dt)
         depth = int(v['qos_depth'])
-        self.pub = self.create_publisher(WrenchStamped, TOPICS['hysteresis'], sensor_qos(depth))
+        self.pub = self.create_publisher(WrenchStamped, TOPICS['hysteresis'],
+                                         sensor_qos(depth, reliable=bool(v['lockstep'])))
         self._out = WrenchStamped()
         self._out.header.frame_id = 'mre_absorber'
         self.last_stamp: int | None = None

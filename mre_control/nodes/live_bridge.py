@@ -5,15 +5,16 @@ topic of ``topics`` is a channel with message encoding ``cdr`` and the same ``ro
 schema the bags store (:func:`mre_control.bag.schemas.message_definition`); the payload
 is the exact CDR bytes of the ROS message (a raw take, no re-serialization).
 
-Off the control path by construction (see :mod:`mre_control.live.bridge`): the readers
-are best effort, keep last, depth 1 and are not spun; one timer at ``max_rate_hz`` takes
-the newest sample of each topic and forwards it, so the bridge's Python work is
+Off the control path by construction (see :mod:`mre_control.live.bridge`): a topic gets
+a reader only while a viewer watches it; the readers are best effort, keep last,
+depth 1 and are not spun; one timer at ``max_rate_hz`` takes the newest sample of each
+watched topic and forwards it, so the bridge's Python work is at most
 ``topics x max_rate_hz`` calls a second whatever the control rate, and nothing queues
 for a slow viewer beyond the server's per-client ``message_backlog`` (oldest dropped).
 
 Parameters: ``host``, ``port`` (0: any free port), ``topics``, ``message_backlog``
 (read-only), ``max_rate_hz`` (live). /diagnostics about 1 Hz: taken, forwarded,
-decimated (published but overwritten between ticks), clients and subscriptions.
+decimated (published but overwritten between ticks), readers, clients, subscriptions.
 """
 from __future__ import annotations
 
@@ -33,7 +34,13 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from mre_control.live import DEFAULT_HOST, DEFAULT_MAX_RATE_HZ, DEFAULT_PORT
-from mre_control.live.bridge import DEFAULT_TOPICS, ChannelSpec, Forwarder, channel_spec, known_type
+from mre_control.live.bridge import (
+    DEFAULT_TOPICS,
+    ChannelSpec,
+    Forwarder,
+    channel_spec,
+    known_type,
+)
 from mre_control.nodes.common import TOPICS, run_nodes
 
 SERVER_NAME = 'mre_control live_bridge'
@@ -42,6 +49,9 @@ STOP_TIMEOUT = 1.0
 DIAGNOSTICS_PERIOD = 1.0
 DISCOVERY_PERIOD = 1.0
 RATE_RANGE = (0.1, 1000.0)
+READER_LINGER = 2.0
+"""Seconds a topic's reader stays after its last viewer left (a viewer that switches
+layouts re-subscribes at once)."""
 
 
 def _descriptor(text: str, read_only: bool = False, lo: float | None = None,
@@ -65,6 +75,28 @@ def _reader_qos(depth: int) -> QoSProfile:
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.BEST_EFFORT,
                       durability=DurabilityPolicy.VOLATILE)
+
+
+class _Reader:
+    """The reader of one topic (``sub`` None while nobody watches it)."""
+
+    __slots__ = ('cls', 'sub', 'idle_since')
+
+    def __init__(self, cls: Any):
+        self.cls = cls
+        self.sub: Any = None
+        self.idle_since: float | None = None
+
+
+def _taker(sub: Any):
+    """``take()`` of a subscription that no executor spins: its newest sample as
+    ``(cdr_bytes, info)``, or None."""
+    handle, msg_type = sub.handle, sub.msg_type
+
+    def take() -> tuple[bytes, dict] | None:
+        with handle:
+            return handle.take_message(msg_type, True)
+    return take
 
 
 class _Listener:
@@ -101,14 +133,6 @@ class LiveBridgeNode(Node):
         self.params = p
         self.fg_context = foxglove.Context()
         self.listener = _Listener()
-        try:
-            self.server = foxglove.start_server(
-                name=SERVER_NAME, host=p['host'], port=p['port'], context=self.fg_context,
-                server_listener=self.listener, message_backlog_size=p['message_backlog'])
-        except Exception as exc:  # noqa: BLE001 - the SDK raises RuntimeError
-            # (ValueError: run_nodes reports it and exits with code 2)
-            raise ValueError(f'cannot serve ws://{p["host"]}:{p["port"]}: {exc}') from exc
-        self.port = int(self.server.port)
         # The readers live on a node that no executor spins: the middleware keeps the
         # newest sample(s) and nothing in this process runs per message.
         self.sampler = Node(f'_{self.get_name()}_sampler', namespace=self.get_namespace(),
@@ -123,8 +147,21 @@ class LiveBridgeNode(Node):
         self.tick_ns_max = 0            # longest tick of the run [ns]
         self._tick_ns_window_max = 0
         self._channels: dict[str, Any] = {}
+        self._readers: dict[str, _Reader] = {}
         self._pending = [t for t in p['topics']]
+        # Channels first, then the server: a client that connects at once gets them all
+        # in its first advertise (a channel created while a client was connecting was
+        # once refused as an 'Unknown channel ID' when that client subscribed).
         self._open_known()
+        try:
+            self.server = foxglove.start_server(
+                name=SERVER_NAME, host=p['host'], port=p['port'], context=self.fg_context,
+                server_listener=self.listener, message_backlog_size=p['message_backlog'])
+        except Exception as exc:  # noqa: BLE001 - the SDK raises RuntimeError
+            # (ValueError: run_nodes reports it and exits with code 2)
+            self.sampler.destroy_node()
+            raise ValueError(f'cannot serve ws://{p["host"]}:{p["port"]}: {exc}') from exc
+        self.port = int(self.server.port)
         self._tick_timer = self.create_timer(1.0 / p['max_rate_hz'], self.tick)
         self._old_timers: list[Any] = []
         self._discovery = (self.create_timer(DISCOVERY_PERIOD, self.discover)
@@ -208,23 +245,36 @@ class LiveBridgeNode(Node):
             spec.topic, message_encoding='cdr', context=self.fg_context,
             schema=foxglove.Schema(name=spec.schema_name, encoding=spec.schema_encoding,
                                    data=spec.schema_text.encode('utf-8')))
-        sub = self.sampler.create_subscription(cls, spec.topic, lambda _msg: None,
-                                               _reader_qos(spec.depth), raw=True)
-        self._channels[spec.topic] = (channel, sub)
+        self._channels[spec.topic] = channel
+        self._readers[spec.topic] = _Reader(cls)
         log = channel.log
         self.forwarders[spec.topic] = Forwarder(
-            spec, self._taker(sub), lambda data, stamp: log(data, log_time=stamp),
-            channel.has_sinks)
+            spec, None, lambda data, stamp: log(data, log_time=stamp), channel.has_sinks)
         self._pending.remove(topic)
 
-    @staticmethod
-    def _taker(sub: Any):
-        handle, msg_type = sub.handle, sub.msg_type
+    def _update_reader(self, fwd: Forwarder, now: float) -> None:
+        """A reader while a viewer watches the channel (and READER_LINGER s after the
+        last one left), none otherwise: an unwatched topic costs its publisher nothing."""
+        reader = self._readers[fwd.spec.topic]
+        if fwd.has_sinks():
+            reader.idle_since = None
+            if reader.sub is None:
+                reader.sub = self.sampler.create_subscription(
+                    reader.cls, fwd.spec.topic, lambda _msg: None,
+                    _reader_qos(fwd.spec.depth), raw=True)
+                fwd.attach(_taker(reader.sub))
+        elif reader.sub is not None:
+            if reader.idle_since is None:
+                reader.idle_since = now
+            elif now - reader.idle_since >= READER_LINGER:
+                fwd.attach(None)
+                self.sampler.destroy_subscription(reader.sub)
+                reader.sub = None
 
-        def take() -> tuple[bytes, dict] | None:
-            with handle:
-                return handle.take_message(msg_type, True)
-        return take
+    @property
+    def readers(self) -> int:
+        """Topics with a reader now (watched by a viewer, or lately)."""
+        return sum(r.sub is not None for r in self._readers.values())
 
     @property
     def specs(self) -> list[ChannelSpec]:
@@ -238,8 +288,10 @@ class LiveBridgeNode(Node):
         while self._old_timers:
             self.destroy_timer(self._old_timers.pop())
         t0 = time.perf_counter_ns()
+        now = time.monotonic()
         for fwd in self.forwarders.values():
             try:
+                self._update_reader(fwd, now)
                 fwd.tick()
             except Exception as exc:  # noqa: BLE001 - a viewer problem must not stop it
                 self.errors += 1
@@ -275,6 +327,7 @@ class LiveBridgeNode(Node):
             'clients': str(len(self.listener.clients)),
             'subscriptions': str(self.listener.subscriptions),
             'channels': str(len(self.forwarders)),
+            'readers': str(self.readers),
             'errors': str(self.errors),
             'tick_mean_us': f'{self.tick_ns_total / max(self.ticks, 1) / 1e3:.6g}',
             'tick_max_us': f'{window_tick_max / 1e3:.6g}',
@@ -310,7 +363,7 @@ class LiveBridgeNode(Node):
             self.stalled = True
             self.get_logger().warn(f'a viewer is not reading: the WebSocket server did not '
                                    f'stop within {STOP_TIMEOUT:g} s; leaving it behind')
-        for channel, _sub in self._channels.values():
+        for channel in self._channels.values():
             try:
                 channel.close()
             except Exception:  # noqa: BLE001

@@ -34,7 +34,8 @@ from mre_control.simulation import COLUMNS
 class RunMonitorNode(Node):
     """Collects the run's samples by stamp; see the module doc."""
 
-    def __init__(self, rate_hz: float = 1000.0, depth: int = 10000, **kwargs: Any):
+    def __init__(self, rate_hz: float = 1000.0, depth: int = 10000, lockstep: bool = False,
+                 **kwargs: Any):
         super().__init__('mre_run_monitor', **kwargs)
         self.dt = 1.0 / rate_hz
         self.dt_ns = int(round(1e9 / rate_hz))
@@ -47,7 +48,8 @@ class RunMonitorNode(Node):
         self.cstate: dict[int, tuple] = {}
         self.diagnostics: dict[str, dict[str, str]] = {}
         self.depth = depth
-        sq, cq = sensor_qos(depth), command_qos(depth)
+        self.lockstep = lockstep
+        sq, cq = sensor_qos(depth, reliable=lockstep), command_qos(depth)
         self.subs = [
             self.create_subscription(Imu, TOPICS['accel'], self._on_accel, sq),
             self.create_subscription(JointState, TOPICS['truth'], self._on_truth, sq),
@@ -70,7 +72,8 @@ class RunMonitorNode(Node):
         """Subscribe to the state (the last subscription the plant waits for)."""
         if self.state_sub is None:
             self.state_sub = self.create_subscription(
-                JointState, TOPICS['state'], self._on_state, sensor_qos(self.depth))
+                JointState, TOPICS['state'], self._on_state,
+                sensor_qos(self.depth, reliable=self.lockstep))
 
     # -- callbacks: keep the first message of each stamp ---------------------------------
     def _on_state(self, msg: JointState) -> None:

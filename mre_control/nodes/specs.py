@@ -178,12 +178,17 @@ def driver_specs() -> list[ParamSpec]:
     return common_specs() + [
         _spec('i_max', float(ControllerParams().i_max), _CONTROLLER_FIELDS['i_max'][0],
               0.0, 100.0),
-        _spec('watchdog_timeout', 0.005, 'Watchdog [s]: with no force command for this '
-              'long while samples keep arriving, the driver commands failsafe_current '
-              '(default 5 control periods at 1 kHz; 0 disables).', 0.0, 10.0),
-        _spec('failsafe_current', 0.0, 'Current commanded when the watchdog trips [A], in '
-              '[0, i_max]. 0 A de-energises the coil: the MRE\'s softest passive state, '
-              'which needs no power and no working controller.', 0.0, 100.0),
+        _spec('slew_rate', 0.0, 'Largest change of the commanded current [A/s] (the '
+              'coil\'s dI/dt limit); 0 disables it (the default: the driver then equals '
+              'the offline loop exactly).', 0.0, 1e6),
+        _spec('watchdog_timeout', 0.005, 'Watchdog [s] (real time only; armed by the first '
+              'force command): with no valid force command for this long, a wall-clock '
+              'timer (every watchdog_timeout/2) commands failsafe_current until commands '
+              'return (default 5 control periods at 1 kHz).', 1e-4, 10.0),
+        _spec('failsafe_current', 0.0, 'Current commanded when the watchdog trips and on '
+              'shutdown [A], in [0, i_max]. 0 A de-energises the coil: the MRE\'s softest '
+              'passive state, which is stable, needs no power and no working controller, '
+              'and is what the absorber does if the supply fails.', 0.0, 100.0),
     ] + plant_field_specs('nominal', 'Controller\'s nominal model')
 
 

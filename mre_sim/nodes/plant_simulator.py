@@ -103,9 +103,10 @@ class PlantSimulatorNode(Node):
         self.current = float(v['initial_current'])
 
         depth = int(v['qos_depth'])
-        self.state_pub = self.create_publisher(JointState, TOPICS['state'], sensor_qos(depth))
-        self.accel_pub = self.create_publisher(Imu, TOPICS['accel'], sensor_qos(depth))
-        self.truth_pub = self.create_publisher(JointState, TOPICS['truth'], sensor_qos(depth))
+        sq = sensor_qos(depth, reliable=self.lockstep)
+        self.state_pub = self.create_publisher(JointState, TOPICS['state'], sq)
+        self.accel_pub = self.create_publisher(Imu, TOPICS['accel'], sq)
+        self.truth_pub = self.create_publisher(JointState, TOPICS['truth'], sq)
         self.current_sub = self.create_subscription(
             JointState, TOPICS['current'], self._on_current, command_qos(depth))
 

@@ -142,11 +142,13 @@ def test_a_parameter_set_while_connected_shows_in_the_stream(ros, bridge):
     got: list = []
     client.subscribe(suite.CONTROLLER_STATE)
     _wait_sinks(ros, node, suite.CONTROLLER_STATE, client, got)
-    assert ros.spin_until(lambda: ctl.state_sub is not None), 'controller never subscribed'
     helper = ros.node('test_inputs')
     outs: list = []
     helper.create_subscription(JointState, suite.CONTROLLER_STATE, outs.append,
                                command_qos())
+    # (the controller subscribes to its inputs once its force output is matched)
+    helper.create_subscription(WrenchStamped, suite.FORCE, lambda _m: None, command_qos())
+    assert ros.spin_until(lambda: ctl.state_sub is not None), 'controller never subscribed'
     state_pub = helper.create_publisher(JointState, suite.STATE, sensor_qos())
     hyst_pub = helper.create_publisher(WrenchStamped, suite.HYSTERESIS, sensor_qos())
     assert ros.spin_until(lambda: state_pub.get_subscription_count() > 0
@@ -217,9 +219,10 @@ def test_a_parameter_set_while_connected_shows_in_the_stream(ros, bridge):
 def test_max_rate_is_live_and_bounds_forwarding(ros, bridge):
     """1 kHz in; forwarded at about max_rate_hz, and the rest counted as decimated; a
     live set of max_rate_hz changes the forwarding rate."""
+    from rclpy.parameter import Parameter
+
     from mre_control.bag import suite
     from mre_control.nodes.common import sensor_qos
-    from rclpy.parameter import Parameter
     node = bridge(max_rate_hz=20.0)
     client = _client(node, [suite.STATE])
     got: list = []
@@ -303,3 +306,27 @@ def test_a_client_that_never_reads_is_dropped_from_not_queued_for(ros, bridge):
     received = sum(len(m.data) for m in got)
     assert received < 0.3 * sent_bytes, (received, sent_bytes)
     assert got and (t_end - got[-1].log_time) / 1e9 < 0.5   # the newest, not the oldest
+
+
+def test_a_topic_has_a_reader_only_while_a_viewer_watches_it(ros, bridge, monkeypatch):
+    """No viewer: the bridge adds no reader to the suite's topics; a subscription adds
+    one to that topic only; it goes once the viewer has left (after READER_LINGER)."""
+    from sensor_msgs.msg import JointState
+
+    from mre_control.bag import suite
+    from mre_control.nodes import live_bridge
+    from mre_control.nodes.common import sensor_qos
+    monkeypatch.setattr(live_bridge, 'READER_LINGER', 0.3)
+    node = bridge()
+    helper = ros.node('watched')
+    state_pub = helper.create_publisher(JointState, suite.STATE, sensor_qos())
+    accel_pub = helper.create_publisher(JointState, '/mre/plant_truth', sensor_qos())
+    ros.spin_for(1.0)
+    assert state_pub.get_subscription_count() == 0 and node.readers == 0
+    client = _client(node, [suite.STATE])
+    client.subscribe(suite.STATE)
+    assert ros.spin_until(lambda: state_pub.get_subscription_count() == 1, 5.0)
+    assert node.readers == 1 and accel_pub.get_subscription_count() == 0
+    client.close()
+    assert ros.spin_until(lambda: state_pub.get_subscription_count() == 0, 5.0)
+    assert node.readers == 0

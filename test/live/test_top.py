@@ -64,10 +64,10 @@ def write_bag(path: Path) -> None:
 EXPECTED = """\
 mre top - bag {bag} - 3 node(s), t = 3.999 s
 
-node                   status  rate Hz  p50 ms  p99 ms dropped  late rejected age s other
-current_driver         STALE    1000.0       -       -       0     -        -   3.5 ok
-plant_simulator        OK        999.8   0.412   1.730       3     0        0   0.0 missed_periods=2
-switching_controller   OK       1000.1   0.205   0.610       0     1        4   0.0 
+node                  status  rate Hz  p50 ms  p99 ms dropped  late rejected age s other
+current_driver        STALE    1000.0       -       -       0     -        -   3.5 ok
+plant_simulator       OK        999.8   0.412   1.730       3     0        0   0.0 missed_periods=2
+switching_controller  OK       1000.1   0.205   0.610       0     1        4   0.0
 
 ride, last 1 s of samples (1001 samples over 1.000 s):
   RMS sprung acceleration        2.12 m/s^2

@@ -1,6 +1,8 @@
-"""current_driver in-process: the inverse model's numbers, stamps, watchdog, parameters."""
+"""current_driver in-process: the inverse model's numbers, stamps, the current guard
+(clamp, slew limit, time-based watchdog, shutdown current), parameters."""
 from __future__ import annotations
 
+import math
 import time
 
 import pytest
@@ -34,7 +36,8 @@ def _driver(ros, **overrides):
 
 @pytest.fixture
 def driver(ros):
-    return _driver(ros)
+    # A long watchdog: the wall-clock watchdog must not answer between the test's steps.
+    return _driver(ros, watchdog_timeout=10.0)
 
 
 def _step(ros, msgs, drv, k, sample, applied=0.0, send_force=True, expect=True):
@@ -80,27 +83,53 @@ def test_i_prefer_is_the_last_command_not_the_applied_current(ros, msgs, driver)
                                             first.effort[0])
 
 
-def test_watchdog_commands_the_failsafe_current(ros, msgs):
+def _recent(stamp_ns: int) -> bool:
+    return abs(stamp_ns - time.time_ns()) < 2_000_000_000
+
+
+def test_watchdog_commands_the_failsafe_current_by_the_clock(ros, msgs):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    from mre_control.nodes.common import stamp_to_ns
     drv = _driver(ros, watchdog_timeout=0.05, failsafe_current=0.5)
-    node = drv[0]
-    _step(ros, msgs, drv, 0, SAMPLES[0])
-    # samples keep coming, force commands stop
-    msg = _step(ros, msgs, drv, 1, SAMPLES[1], send_force=False, expect=False)
-    time.sleep(0.06)
-    msg = _step(ros, msgs, drv, 2, SAMPLES[2], send_force=False)
-    assert msg.effort[0] == 0.5 and node.tripped
-    assert node.stats.totals['watchdog_trips'] == 1
-    # Commands return: the sample that arrives before its command still gets the
-    # failsafe current, then the command's current follows with the same stamp (the
-    # plant takes the newer value for the same sample); normal operation resumes.
-    out = drv[3]
+    node, out = drv[0], drv[3]
+    diags = ros.collect(DiagnosticArray, '/diagnostics', 10)
+    first = _step(ros, msgs, drv, 0, SAMPLES[0])
+    assert first.effort[0] != 0.5 and not node.tripped
+    # Nothing arrives any more (neither samples nor commands): the timer trips.
     n = len(out)
-    _step(ros, msgs, drv, 3, SAMPLES[3])
-    assert ros.spin_until(lambda: len(out) >= n + 2, timeout=2.0)
-    assert [m.effort[0] for m in out[n:]] == [0.5, 4.0]
+    t_stop = time.monotonic()
+    assert ros.spin_until(lambda: len(out) > n, timeout=2.0)
+    assert time.monotonic() - t_stop >= 0.05 - 0.005
+    ros.spin_for(0.1)
+    fails = out[n:]
+    assert len(fails) >= 2          # re-published at every check while tripped
+    assert all(m.effort[0] == 0.5 and _recent(stamp_to_ns(m.header.stamp)) for m in fails)
+    assert node.tripped and node.guard.trips == 1
+    assert node.stats.totals['watchdog_trips'] == 1
+    node.diagnostics.publish()
+    assert ros.spin_until(lambda: any(s.name.endswith('current_driver')
+                                      for d in diags for s in d.status), timeout=5.0)
+    status = [s for d in diags for s in d.status if s.name.endswith('current_driver')][-1]
+    values = {kv.key: kv.value for kv in status.values}
+    assert status.level == DiagnosticStatus.WARN and 'watchdog' in status.message
+    assert values['watchdog'] == '1' and values['tripped'] == 'True'
+    # Commands return: normal control resumes, the watchdog stays quiet, then re-trips.
+    msg = _step(ros, msgs, drv, 1, SAMPLES[1])
+    assert msg.effort[0] != 0.5 and stamp_to_ns(msg.header.stamp) == T0 + DT_NS
     assert not node.tripped
-    msg = _step(ros, msgs, drv, 4, SAMPLES[0])
-    assert msg.effort[0] != 0.5 and len(out) == n + 3
+    n = len(out)
+    ros.spin_for(0.02)
+    assert len(out) == n
+    assert ros.spin_until(lambda: node.tripped, timeout=2.0) and node.guard.trips == 2
+
+
+def test_watchdog_waits_for_the_first_command(ros, msgs):
+    """Not armed before the loop has started (the plant waits for its subscribers)."""
+    drv = _driver(ros, watchdog_timeout=0.01)
+    _step(ros, msgs, drv, 0, SAMPLES[0], send_force=False, expect=False)
+    ros.spin_for(0.1)
+    assert len(drv[3]) == 0 and not drv[0].tripped
 
 
 def test_watchdog_is_off_in_lockstep(ros, msgs):
@@ -108,7 +137,67 @@ def test_watchdog_is_off_in_lockstep(ros, msgs):
     _step(ros, msgs, drv, 0, SAMPLES[0])
     time.sleep(0.03)
     _step(ros, msgs, drv, 1, SAMPLES[1], send_force=False, expect=False)
-    assert not drv[0].tripped
+    ros.spin_for(0.05)
+    assert not drv[0].tripped and drv[0].watchdog_timer is None and len(drv[3]) == 1
+
+
+def test_slew_limit_is_respected(ros, msgs):
+    """Lockstep (the guard's clock is the stamp: 1 ms a sample): at most 0.5 A a step,
+    exactly what the core's guard gives."""
+    from mre_control.core.inverse import inverse_current
+    from mre_control.core.params import PlantParams
+    from mre_control.core.safety import CurrentGuard, CurrentGuardParams
+    drv = _driver(ros, slew_rate=500.0, lockstep=True)
+    guard = CurrentGuard(CurrentGuardParams(slew_rate=500.0), current=1.25, now=0.0)
+    prev = 1.25
+    samples = SAMPLES + SAMPLES[::-1] + [(0.0, 0.0, 0.0, 0.0, -1e6)] * 3
+    for k, (xs, vs, xu, vu, u) in enumerate(samples):
+        msg = _step(ros, msgs, drv, k, (xs, vs, xu, vu, u), applied=1.25)
+        wanted = inverse_current(u, xs - xu, vs - vu, PlantParams(), 4.0, guard.current)
+        expected = guard.command(wanted, k * DT_NS / 1e9)   # seconds since the first
+        assert msg.effort[0] == expected
+        assert abs(msg.effort[0] - prev) <= 0.5 + 1e-12
+        assert 0.0 <= msg.effort[0] <= 4.0
+        prev = msg.effort[0]
+    assert drv[0].guard.current == prev
+
+
+@pytest.mark.parametrize('u', [math.nan, math.inf, -math.inf])
+def test_non_finite_force_is_rejected(ros, msgs, driver, u):
+    node, out = driver[0], driver[3]
+    _step(ros, msgs, driver, 0, SAMPLES[0])
+    rejected = node.stats.totals['rejected']
+    _step(ros, msgs, driver, 1, SAMPLES[1][:4] + (u,), expect=False)
+    assert node.stats.totals['rejected'] == rejected + 1
+    assert len(out) == 1 and math.isfinite(node.guard.current)
+
+
+def test_out_of_range_force_stays_within_limits(ros, msgs, driver):
+    node, out = driver[0], driver[3]
+    forces = [1e12, -1e12, 1e308, -1e308, 0.0, 5e3, -5e3]
+    for k, u in enumerate(forces):
+        _step(ros, msgs, driver, k, SAMPLES[k % 4][:4] + (u,))
+    assert node.set_parameters([Parameter('i_max', value=1.5)])[0].successful
+    for k, u in enumerate(forces, start=len(forces)):
+        _step(ros, msgs, driver, k, SAMPLES[k % 4][:4] + (u,))
+    currents = [m.effort[0] for m in out]
+    assert len(currents) == 2 * len(forces)
+    assert all(0.0 <= c <= 4.0 for c in currents[:len(forces)])
+    assert all(0.0 <= c <= 1.5 for c in currents[len(forces):])
+    assert 4.0 in currents and 1.5 in currents and 0.0 in currents
+
+
+def test_on_shutdown_publishes_the_failsafe_current_once(ros, msgs):
+    from mre_control.nodes.common import stamp_to_ns
+    drv = _driver(ros, watchdog_timeout=10.0, failsafe_current=0.25)
+    node, out = drv[0], drv[3]
+    assert _step(ros, msgs, drv, 0, SAMPLES[3]).effort[0] == 4.0
+    node.on_shutdown()
+    node.on_shutdown()
+    assert ros.spin_until(lambda: len(out) >= 2, timeout=5.0)
+    ros.spin_for(0.05)
+    assert [m.effort[0] for m in out] == [4.0, 0.25]
+    assert _recent(stamp_to_ns(out[-1].header.stamp))
 
 
 def _all_params(node):
@@ -119,6 +208,8 @@ def _all_params(node):
     ('failsafe_current', 5.0, 'failsafe_current'),    # core rule: <= i_max
     ('i_max', 0.0, 'i_max'),                          # > 0
     ('watchdog_timeout', -0.1, 'out of range'),
+    ('watchdog_timeout', 0.0, 'out of range'),         # > 0 (the core's rule too)
+    ('slew_rate', -1.0, 'out of range'),
     ('nominal.k0a', -5.0, 'out of range'),
     ('nominal.beta_a', 100.0, 'beta'),                # beta >= |gamma| violated
     ('lockstep', True, 'read-only'),
@@ -131,6 +222,31 @@ def test_invalid_set_is_refused_and_changes_nothing(ros, driver, name, value, re
     assert result.successful is False
     assert reason in result.reason, result.reason
     assert _all_params(node) == before and node.settings is settings
+
+
+def test_invalid_guard_combination_is_refused_and_changes_nothing(ros, msgs, driver):
+    node = driver[0]
+    _step(ros, msgs, driver, 0, SAMPLES[0])
+    before, settings, guard_params = _all_params(node), node.settings, node.guard.params
+    timer = node.watchdog_timer
+    for params in ([Parameter('i_max', value=1.0), Parameter('failsafe_current', value=2.0)],
+                   [Parameter('failsafe_current', value=3.0), Parameter('i_max', value=2.5)],
+                   [Parameter('watchdog_timeout', value=0.5),
+                    Parameter('failsafe_current', value=4.5)]):
+        result = node.set_parameters_atomically(params)
+        assert result.successful is False
+        assert 'failsafe_current' in result.reason and 'i_max' in result.reason, result.reason
+        assert _all_params(node) == before and node.settings is settings
+        assert node.guard.params is guard_params and node.watchdog_timer is timer
+    # a valid combination reaches the guard (and re-arms the timer)
+    assert node.set_parameters_atomically([Parameter('i_max', value=1.0),
+                                           Parameter('failsafe_current', value=0.5),
+                                           Parameter('watchdog_timeout', value=0.2),
+                                           Parameter('slew_rate', value=100.0)]).successful
+    p = node.guard.params
+    assert (p.i_max, p.failsafe_current, p.watchdog_timeout, p.slew_rate) == \
+        (1.0, 0.5, 0.2, 100.0)
+    assert node.watchdog_timer is not timer
 
 
 def test_valid_set_takes_effect_at_the_next_step(ros, msgs, driver):
