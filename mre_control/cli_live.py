@@ -10,7 +10,6 @@ escapes (works over SSH; no curses). ``--once`` prints one snapshot and exits,
 from __future__ import annotations
 
 import argparse
-import os
 import shutil
 import signal
 import sys
@@ -68,7 +67,6 @@ def _live(args: argparse.Namespace) -> int:
     from mre_control.live.top import TopModel, render
     from mre_control.nodes.common import make_executor
 
-    os.environ.setdefault('ROS_LOG_DIR', os.path.join(os.path.expanduser('~'), '.ros', 'log'))
     stop = {'now': False}
 
     def on_signal(_signum: int, _frame: Any) -> None:

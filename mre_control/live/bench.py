@@ -5,6 +5,7 @@
 runs, alternately (so a background load hits every variant alike):
 
 * ``none``: ``mre run --duration D --no-record``;
+* ``bridge_idle``: the same with a ``live_bridge`` process and no viewer;
 * ``bridge``: the same with a ``live_bridge`` process and a Foxglove client subscribed
   to every channel, reading (and decoding) all it is sent;
 * ``top``: the same with ``mre top`` running.
@@ -29,7 +30,7 @@ import threading
 import time
 from typing import Any, Sequence
 
-VARIANTS = ('none', 'bridge', 'top')
+VARIANTS = ('none', 'bridge_idle', 'bridge', 'top')
 
 
 def _free_port() -> int:
@@ -100,12 +101,13 @@ def run_once(variant: str, duration: float, out: Path, env: dict[str, str],
     from mre_control.live import live_bridge_command
     viewer = None
     reader = None
-    if variant == 'bridge':
+    if variant in ('bridge', 'bridge_idle'):
         port = _free_port()
         viewer = subprocess.Popen(live_bridge_command(port), env=env,
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        reader = _Reader(port)
-        reader.start()
+        if variant == 'bridge':
+            reader = _Reader(port)
+            reader.start()
     elif variant == 'top':
         viewer = subprocess.Popen([sys.executable, '-m', 'mre_control.cli', 'top'], env=env,
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -36,7 +36,6 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from mre_control.live import DEFAULT_HOST, DEFAULT_MAX_RATE_HZ, DEFAULT_PORT
 from mre_control.live.bridge import (
     DEFAULT_TOPICS,
-    ChannelSpec,
     Forwarder,
     channel_spec,
     known_type,
@@ -275,10 +274,6 @@ class LiveBridgeNode(Node):
     def readers(self) -> int:
         """Topics with a reader now (watched by a viewer, or lately)."""
         return sum(r.sub is not None for r in self._readers.values())
-
-    @property
-    def specs(self) -> list[ChannelSpec]:
-        return [f.spec for f in self.forwarders.values()]
 
     # -- forwarding ---------------------------------------------------------------------
     def tick(self) -> None:

@@ -70,7 +70,7 @@ class Ros:
 
 
 @pytest.fixture
-def ros():
+def ros(ros_env):
     pytest.importorskip('rclpy')
     r = Ros()
     try:
@@ -100,4 +100,6 @@ def ros_env(tmp_path_factory) -> dict[str, str]:
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env.setdefault('ROS_LOG_DIR', str(tmp_path_factory.mktemp('ros_log')))
     env['PYTHONUNBUFFERED'] = '1'
+    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR'):
+        os.environ[key] = env[key]       # this process's rclpy uses them too
     return env

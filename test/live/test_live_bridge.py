@@ -320,13 +320,38 @@ def test_a_topic_has_a_reader_only_while_a_viewer_watches_it(ros, bridge, monkey
     node = bridge()
     helper = ros.node('watched')
     state_pub = helper.create_publisher(JointState, suite.STATE, sensor_qos())
-    accel_pub = helper.create_publisher(JointState, '/mre/plant_truth', sensor_qos())
+    truth_pub = helper.create_publisher(JointState, suite.TRUTH, sensor_qos())
     ros.spin_for(1.0)
     assert state_pub.get_subscription_count() == 0 and node.readers == 0
     client = _client(node, [suite.STATE])
     client.subscribe(suite.STATE)
     assert ros.spin_until(lambda: state_pub.get_subscription_count() == 1, 5.0)
-    assert node.readers == 1 and accel_pub.get_subscription_count() == 0
+    assert node.readers == 1 and truth_pub.get_subscription_count() == 0
     client.close()
     assert ros.spin_until(lambda: state_pub.get_subscription_count() == 0, 5.0)
     assert node.readers == 0
+
+
+def test_a_topic_outside_the_suite_is_served_once_the_graph_shows_its_type(ros, bridge):
+    from sensor_msgs.msg import Imu
+
+    from mre_control.bag.schemas import message_definition
+    from mre_control.nodes.common import sensor_qos, set_stamp
+    node = bridge(topics=['/mre/state', '/custom/imu'])
+    assert '/custom/imu' not in node.forwarders
+    pub = ros.node('custom').create_publisher(Imu, '/custom/imu', sensor_qos())
+    assert ros.spin_until(lambda: '/custom/imu' in node.forwarders, 5.0)
+    client = _client(node, ['/custom/imu', '/mre/state'])
+    ch = client.channel('/custom/imu')
+    assert (ch['schemaEncoding'], ch['schema']) == message_definition('sensor_msgs/msg/Imu')
+    got: list = []
+    client.subscribe('/custom/imu')
+    assert ros.spin_until(lambda: pub.get_subscription_count() > 0, 5.0,
+                          lambda: _drain(client, got))
+    msg = Imu()
+    msg.linear_acceleration.x = 4.5
+    set_stamp(msg.header.stamp, T0)
+    assert ros.spin_until(lambda: bool(got), 5.0,
+                          lambda: (pub.publish(msg), _drain(client, got)))
+    client.close()
+    assert client.decoder('/custom/imu')(got[0].data).linear_acceleration.x == 4.5

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+import re
 import subprocess
 import sys
 from types import SimpleNamespace as NS
@@ -153,3 +154,43 @@ def test_diagnostics_rows_levels_and_staleness():
     assert '\x1b[33m' in text and 'plant_simulator' in text        # WARN in yellow
     empty = render(TopModel().snapshot(0.0))
     assert '(no /diagnostics yet)' in empty and 'RMS current' in empty
+
+
+@pytest.mark.ros
+def test_top_once_shows_the_live_graph(ros_env, ros):
+    """``mre top --once`` against a live graph: a test node's /diagnostics and samples."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from sensor_msgs.msg import Imu, JointState
+
+    from mre_control.bag import suite
+    from mre_control.nodes.common import command_qos, sensor_qos, set_stamp
+    node = ros.node('fake_plant')
+    diag = node.create_publisher(DiagnosticArray, suite.DIAGNOSTICS, command_qos())
+    state = node.create_publisher(JointState, suite.STATE, sensor_qos())
+    accel = node.create_publisher(Imu, suite.ACCEL, sensor_qos())
+    proc = subprocess.Popen([sys.executable, '-m', 'mre_control.cli', 'top', '--once',
+                             '--settle', '3'], env=ros_env, cwd=REPO, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    k = 0
+    while proc.poll() is None and k < 20000:
+        stamp = T0 + k * 1_000_000
+        m = JointState(name=list(suite.STATE_NAMES), position=[0.003, -0.001, 0.0, 0.0])
+        set_stamp(m.header.stamp, stamp)
+        state.publish(m)
+        imu = Imu()
+        set_stamp(imu.header.stamp, stamp)
+        imu.linear_acceleration.z = 2.0 if k % 2 else -2.0
+        accel.publish(imu)
+        if k % 100 == 0:
+            st = DiagnosticStatus(level=DiagnosticStatus.OK, name='/fake_plant',
+                                  message='ok', values=[KeyValue(key='rate_hz', value='321.5'),
+                                                        KeyValue(key='rejected', value='7')])
+            diag.publish(DiagnosticArray(status=[st]))
+        k += 1
+        ros.spin_for(0.001)
+    out, err = proc.communicate(timeout=20)
+    assert proc.returncode == 0, err
+    row = next(line for line in out.splitlines() if line.startswith('fake_plant'))
+    assert row.split()[:3] == ['fake_plant', 'OK', '321.5'] and row.split()[7] == '7', row
+    assert re.search(r'RMS sprung acceleration +2 m/s\^2', out), out
+    assert re.search(r'peak deflection \|xs-xu\| +0\.004 m', out), out
