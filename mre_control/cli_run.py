@@ -56,6 +56,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     rec = p.add_mutually_exclusive_group()
     rec.add_argument('--bag', default=None, metavar='DIR', help='record a rosbag2 (MCAP) here')
     rec.add_argument('--no-record', action='store_true', help='do not record a bag')
+    p.add_argument('--foxglove', nargs='?', type=int, const=8765, default=None,
+                   metavar='PORT', help='also serve the topics live to Foxglove on '
+                                        'ws://127.0.0.1:PORT (default 8765; docs/live.md)')
     p.add_argument('--single-process', action='store_true',
                    help='all nodes in one process on one executor')
     p.add_argument('--out', default='out/run', help='output directory')
@@ -248,6 +251,9 @@ def run_command(args: argparse.Namespace) -> int:
     if hook is not None and not args.no_record:
         extra = list(hook(bag=Path(args.bag) if args.bag else None, out=out,
                           params_files=[base_path]) or [])
+    if args.foxglove is not None:
+        from mre_control.live import live_bridge_hook
+        extra += live_bridge_hook(args.foxglove)
     overrides = build_overrides(args, base, extra_subscribers=len(extra))
     eff = effective_params([base, overrides])
     p = eff[PLANT]

@@ -173,3 +173,14 @@ def test_every_plot_path_resolves_to_the_intended_signal():
     wanted = {'/mre/state.position[0]', '/mre/sprung_accel.linear_acceleration.z',
               '/mre/force_cmd.wrench.force.z', '/mre/current_cmd.effort[0]'}
     assert wanted <= set(plot_paths())
+
+
+def test_mre_run_accepts_foxglove_and_adds_the_bridge_process():
+    from mre_control.cli import build_parser
+    from mre_control.live import live_bridge_hook
+    args = build_parser().parse_args(['run', '--foxglove'])
+    assert args.foxglove == 8765
+    assert build_parser().parse_args(['run', '--foxglove', '8799']).foxglove == 8799
+    assert build_parser().parse_args(['run']).foxglove is None
+    (name, argv), = live_bridge_hook(8799)
+    assert name == 'live_bridge' and any('8799' in a for a in argv)
