@@ -251,10 +251,10 @@ def run_command(args: argparse.Namespace) -> int:
     if hook is not None and not args.no_record:
         extra = list(hook(bag=Path(args.bag) if args.bag else None, out=out,
                           params_files=[base_path]) or [])
-    if args.foxglove is not None:
+    overrides = build_overrides(args, base, extra_subscribers=len(extra))
+    if args.foxglove is not None:  # not counted: it subscribes only while a viewer watches
         from mre_control.live import live_bridge_hook
         extra += live_bridge_hook(args.foxglove)
-    overrides = build_overrides(args, base, extra_subscribers=len(extra))
     eff = effective_params([base, overrides])
     p = eff[PLANT]
     rate = float(p['rate_hz'])

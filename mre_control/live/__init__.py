@@ -49,7 +49,13 @@ def live_bridge_command(port: int = DEFAULT_PORT, host: str = DEFAULT_HOST,
 
 def live_bridge_hook(port: int = DEFAULT_PORT, host: str = DEFAULT_HOST
                      ) -> list[tuple[str, list[str]]]:
-    """``[('live_bridge', argv)]``: the extra process of ``mre run --foxglove PORT``."""
+    """``[('live_bridge', argv)]``: the extra process of ``mre run --foxglove PORT``.
+
+    Unlike the recorder, the bridge is **not** a subscriber the plant should wait for:
+    it subscribes to a topic only while a viewer watches it, so counting it in the
+    plant's ``min_subscribers`` (``build_overrides(extra_subscribers=...)``) would hold
+    the start for ``startup_timeout``.
+    """
     return [('live_bridge', live_bridge_command(port, host))]
 
 

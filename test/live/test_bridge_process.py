@@ -6,6 +6,7 @@ from __future__ import annotations
 from array import array
 import signal
 import subprocess
+import sys
 import time
 
 import pytest
@@ -74,3 +75,60 @@ def test_bridge_process_serves_and_stops_with_a_stalled_viewer(ros_env, ros, fre
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_mre_run_foxglove_serves_the_run_without_delaying_it(ros_env, free_port, tmp_path):
+    """``mre run --foxglove PORT``: a client sees the run's state; the plant does not wait
+    for the bridge (it subscribes only when watched)."""
+    from mre_control.bag import suite
+    from mre_control.live.wsclient import FoxgloveClient, Message
+    help_text = subprocess.run([sys.executable, '-m', 'mre_control.cli', 'run', '--help'],
+                               env=ros_env, capture_output=True, text=True).stdout
+    if '--foxglove' not in help_text:
+        pytest.skip('mre run has no --foxglove option')
+    port = free_port()
+    out = tmp_path / 'run'
+    t0 = time.monotonic()
+    run = subprocess.Popen([sys.executable, '-m', 'mre_control.cli', 'run', '--duration', '3',
+                            '--no-record', '--quiet', '--foxglove', str(port),
+                            '--out', str(out)], env=ros_env, text=True,
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        client = None
+        while client is None and time.monotonic() - t0 < 20 and run.poll() is None:
+            try:
+                client = FoxgloveClient('127.0.0.1', port)
+            except OSError:
+                time.sleep(0.05)
+        assert client is not None, 'the run\'s bridge never listened'
+        assert client.wait_for_channels([suite.STATE, suite.DIAGNOSTICS], timeout=5.0)
+        # Only /diagnostics until the plant runs: the bridge then has no state reader,
+        # and the plant must not wait for one.
+        client.subscribe(suite.DIAGNOSTICS)
+        diag = client.decoder(suite.DIAGNOSTICS)
+        running = False
+        for m in client.messages(duration=20.0):
+            running = any(st.name == '/plant_simulator' and st.message == 'running'
+                          for st in diag(m.data).status)
+            if running:
+                break
+        assert running, 'the plant never reported running'
+        client.subscribe(suite.STATE)
+        decode = client.decoder(suite.STATE)
+        states = []
+        for m in client.messages(duration=15.0):
+            if isinstance(m, Message) and m.topic == suite.STATE:
+                states.append(decode(m.data))
+            if len(states) >= 20:
+                break
+        client.close()
+        assert len(states) >= 20
+        assert list(states[-1].name) == list(suite.STATE_NAMES)
+        text, _ = run.communicate(timeout=60)
+    finally:
+        if run.poll() is None:
+            run.kill()
+            run.wait()
+    assert run.returncode == 0, text
+    plant_log = (out / 'logs' / 'plant_simulator.log').read_text()
+    assert 'startup_timeout' not in plant_log, plant_log[-2000:]
