@@ -29,6 +29,7 @@ import time
 from typing import Any, Sequence
 
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu, JointState
@@ -65,6 +66,8 @@ from mre_sim.roads import make_road
 LINGER = 0.3
 """Seconds the node keeps spinning after its last sample, so the last messages and the
 final diagnostics get out before it exits."""
+LINGER_MAX = 3.0
+"""Longest wait [s] for reliable readers to acknowledge the last samples."""
 
 
 class PlantSimulatorNode(Node):
@@ -154,9 +157,19 @@ class PlantSimulatorNode(Node):
     # -- start-up -----------------------------------------------------------------------
     @property
     def finished(self) -> bool:
-        """True once the run is over and the linger time has passed (ends the spin)."""
-        return (self.finished_at is not None
-                and time.monotonic() - self.finished_at >= LINGER)
+        """True once the run is over, the linger time has passed and every reliable
+        reader has acknowledged the plant's last samples (lockstep: a loaded machine
+        otherwise lost the final truth samples), at most LINGER_MAX after the end."""
+        if self.finished_at is None:
+            return False
+        elapsed = time.monotonic() - self.finished_at
+        if elapsed < LINGER:
+            return False
+        if elapsed >= LINGER_MAX:
+            return True
+        now = Duration(nanoseconds=0)
+        return all(pub.wait_for_all_acked(now)
+                   for pub in (self.state_pub, self.accel_pub, self.truth_pub))
 
     def _check_startup(self) -> None:
         subs = self.state_pub.get_subscription_count()
