@@ -89,7 +89,9 @@ def test_mre_run_foxglove_serves_the_run_without_delaying_it(ros_env, free_port,
     port = free_port()
     out = tmp_path / 'run'
     t0 = time.monotonic()
-    run = subprocess.Popen([sys.executable, '-m', 'mre_control.cli', 'run', '--duration', '3',
+    # 8 s of run: the client must see the plant's 1 Hz 'running' diagnostics and then 20
+    # state samples before the run ends, on a loaded CI machine too.
+    run = subprocess.Popen([sys.executable, '-m', 'mre_control.cli', 'run', '--duration', '8',
                             '--no-record', '--quiet', '--foxglove', str(port),
                             '--out', str(out)], env=ros_env, text=True,
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
