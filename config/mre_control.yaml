@@ -10,6 +10,10 @@
     qos_depth: 10
     # Lockstep mode: the plant steps only when the current of the last sample has arrived. Stamps are then simulated time, so the nodes report no wall-clock latency (the plant reports the round trip) and the driver's watchdog is off (the plant's lockstep_timeout takes its place) (structural). (read-only)
     lockstep: false
+    # Report stale input (/diagnostics WARN 'stale input') when no valid /mre/state sample has arrived for this long [s], once samples have arrived. (range [0.001, 3600.0])
+    stale_timeout: 0.1
+    # Real time: reject a sample stamped more than this far ahead of the node clock [s] (a clock jump or a foreign publisher); 0 disables the check (hosts without synchronised clocks). Lockstep stamps are simulated time and are not checked. (range [0.0, 3600.0])
+    max_stamp_lead: 1.0
     # Slope lambda of S = vs + lambda xs (11) [1/s]; must equal the controller's lam. (range [0.0, 10000.0])
     lam: 2.0
     # Current limit the feasible force set and the inverse model use [A]. (range [0.0, 100.0])
@@ -178,6 +182,17 @@ switching_controller:
     c_sky: 1500.0
     # Groundhook damping gain [N s/m]. (range [0.0, 100000000.0])
     c_ground: 1500.0
+    # Where the controller takes Phi^ from: internal (its own copy of the observer, fed by the same /mre/state sample: the observer is off the critical path, one DDS hop fewer) or topic (/mre/hysteresis from the hysteresis_observer node, matched by stamp) (structural). (one of 'internal', 'topic'; read-only)
+    hysteresis_source: 'internal'
+    observer:
+      # Own observer (hysteresis_source internal): Correction gain c6 (31f) [N/m]: theta = -c6 S enters dPhi^/dt. (range [0.0, 1000000000.0])
+      c6: 1.0
+      # Own observer (hysteresis_source internal): Observed state: z (Phi^ = (1-alpha(I)) k0(I) z^, default) or phi (21 as printed) (structural). (one of 'z', 'phi'; read-only)
+      form: 'z'
+      # Own observer (hysteresis_source internal): Correction term: static (theta = -c6 S) or integral (theta' = -c6 S). (one of 'static', 'integral')
+      correction: 'static'
+      # Own observer (hysteresis_source internal): Initial estimate: z^(0) [m] for form z, Phi^(0) [N] for form phi (initial condition). (range [-1000000000.0, 1000000000.0]; read-only)
+      state0: 0.0
 current_driver:
   ros__parameters:
     # Largest change of the commanded current [A/s] (the coil's dI/dt limit); 0 disables it (the default: the driver then equals the offline loop exactly). (range [0.0, 1000000.0])

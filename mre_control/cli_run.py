@@ -119,6 +119,8 @@ def build_overrides(args: argparse.Namespace, base: dict[str, dict[str, Any]],
             put(name, value, [CONTROLLER])
         elif group == 'observer' and name:
             put(name, value, [OBSERVER])
+            if name != 'lam':       # and the controller's own copy of the observer
+                put(key, value, [CONTROLLER])
         elif group == 'plant' and name:
             put(key, value, [PLANT])
         elif key == 'nominal_set':

@@ -255,6 +255,17 @@ def config_from_params(params: Mapping[str, Mapping[str, Any]],
             raise ParameterError(name, values, 'the same for every node')
     ctrl = ControllerParams().with_values(**{f.name: c[f.name] for f in fields(ControllerParams)})
     obs = ObserverParams(**{f.name: o[f.name] for f in fields(ObserverParams)})
+    if c.get('hysteresis_source', 'internal') == 'internal':
+        # The loop runs on the controller's own copy; the observer node's estimate (the
+        # recorded /mre/hysteresis) must be the same one.
+        own = ObserverParams(**{f.name: c['lam'] if f.name == 'lam' else c[f'observer.{f.name}']
+                                for f in fields(ObserverParams)})
+        for f in fields(ObserverParams):
+            if getattr(own, f.name) != getattr(obs, f.name):
+                key = f.name if f.name == 'lam' else f'observer.{f.name}'
+                raise ParameterError(f'{CONTROLLER}.{key}', getattr(own, f.name),
+                                     f'equal to {OBSERVER}.{f.name}={getattr(obs, f.name)!r} '
+                                     '(mre run --set observer.NAME=... sets both)')
     run_duration = float(p['duration']) if duration is None else float(duration)
     return SimulationConfig(
         scenario=p['scenario'], duration=run_duration, rate_hz=float(p['rate_hz']),

@@ -189,3 +189,63 @@ class HysteresisObserver:
             self.resets += 1
             self.reset(x, v, s)
         return self.phi_hat
+
+
+class StampedObserver:
+    """The observer fed by stamped samples, as the nodes receive them.
+
+    The first sample, and the first after a stamp gap longer than ``restart_gap`` [s]
+    (a new run), start the observer from its initial state at that sample, as the
+    offline loop does at k = 0; after lost samples one update spans the whole gap
+    (whole periods of ``dt`` [s]). Used by the hysteresis_observer node and by the
+    controller's own copy (``hysteresis_source='internal'``), so both give the same
+    Phi^ for the same samples.
+    """
+
+    def __init__(self, params: ObserverParams, nominal: PlantParams, dt: float,
+                 restart_gap: float = 1.0):
+        self.core = HysteresisObserver(params, nominal, dt)
+        self.dt = dt
+        self.dt_ns = max(int(round(dt * 1e9)), 1)
+        self.restart_gap_ns = int(restart_gap * 1e9)
+        self.last_stamp: int | None = None
+        self.restarts = 0
+
+    @property
+    def params(self) -> ObserverParams:
+        return self.core.params
+
+    @params.setter
+    def params(self, value: ObserverParams) -> None:
+        self.core.params = value       # memory (estimate, last sample) carries over
+
+    @property
+    def nominal(self) -> PlantParams:
+        return self.core.nominal
+
+    @nominal.setter
+    def nominal(self, value: PlantParams) -> None:
+        self.core.nominal = value
+
+    @property
+    def phi_hat(self) -> float:
+        return self.core.phi_hat
+
+    def update(self, stamp_ns: int, xs: float, vs: float, xu: float, vu: float,
+               current: float) -> float:
+        """Phi^ [N] at a sample newer than the last one: positions [m], velocities
+        [m/s], and the current [A] applied over the period that ended at it."""
+        core = self.core
+        last = self.last_stamp
+        x, v, s = xs - xu, vs - vu, vs + core.params.lam * xs
+        if last is None or stamp_ns - last > self.restart_gap_ns:
+            op = core.params
+            core.reset(x, v, s)
+            core.phi_hat = (hysteretic_stiffness(current, core.nominal) * op.state0
+                            if op.form == 'z' else op.state0)
+            self.restarts += last is not None
+        else:
+            core.dt = max(1, round((stamp_ns - last) / self.dt_ns)) * self.dt
+            core.update(x, v, s, current)
+        self.last_stamp = stamp_ns
+        return core.phi_hat

@@ -24,7 +24,7 @@ STALE_S = 3.0
 """A node whose last status is older than this [s] is shown as STALE."""
 LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 EXTRA_KEYS = ('timeouts', 'missed_periods', 'late_currents', 'watchdog_trips', 'tripped',
-              'unmatched', 'lost', 'missing', 'repeats', 'parameter_sets', 'forwarded',
+              'unmatched', 'lost', 'missing', 'duplicates', 'parameter_sets', 'forwarded',
               'decimated', 'clients')
 """Counters shown (when not zero/false) in the ``other`` column."""
 TOPICS = (suite.STATE, suite.ACCEL, suite.CURRENT, suite.DIAGNOSTICS)

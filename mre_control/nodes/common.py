@@ -146,6 +146,104 @@ def read_state(msg: Any) -> tuple[float, float, float, float, float, float] | No
     return values if all_finite(values) else None
 
 
+def check_state(msg: Any) -> tuple[tuple[float, float, float, float, float, float] | None, str]:
+    """Like :func:`read_state`, with the reason of a rejection: ``(values, '')``, or
+    ``(None, 'malformed')`` (missing joints, short arrays) or ``(None, 'non_finite')``."""
+    values = read_state(msg)
+    if values is not None:
+        return values, ''
+    names = msg.name
+    try:
+        idx = [names.index(n) for n in STATE_NAMES]
+        p, v, e = msg.position, msg.velocity, msg.effort
+        raw = [x for i in idx[:3] for x in (p[i], v[i])] + [e[idx[3]]]
+    except (ValueError, IndexError):
+        return None, 'malformed'
+    return None, ('non_finite' if not all_finite(raw) else 'malformed')
+
+
+INPUT_REJECTIONS = ('malformed', 'non_finite', 'future')
+"""Why an input message is rejected (counted as ``rejected`` and ``rejected_<reason>``);
+a stamp at or before one already processed is counted as ``late``, and a duplicate of
+the last one as ``duplicates`` (answered from the cached output: the plant's lockstep
+retries rely on that), neither touching any state."""
+
+
+class InputGuard:
+    """What a node does with bad input: count it by reason, log it at most once per
+    ``log_period`` [s], and keep it out of the node's state; plus the age of the last
+    valid sample (stale input).
+
+    ``max_lead_ns`` > 0 rejects stamps that far ahead of ``clock()`` [ns] (real time
+    only; lockstep stamps are simulated time).
+    """
+
+    def __init__(self, node: Node, stats: 'LoopStats', stale_timeout: float,
+                 max_lead: float, log_period: float = 1.0):
+        self.node = node
+        self.stats = stats
+        self.stale_timeout = stale_timeout
+        self.max_lead_ns = int(max_lead * 1e9)
+        self.log_period = log_period
+        self.last_valid: float | None = None     # monotonic time of the last valid sample
+
+    def configure(self, stale_timeout: float, max_lead: float) -> None:
+        self.stale_timeout = stale_timeout
+        self.max_lead_ns = int(max_lead * 1e9)
+
+    def reject(self, topic: str, reason: str, detail: str = '') -> None:
+        self.stats.count('rejected')
+        self.stats.count(f'rejected_{reason}')
+        self.node.get_logger().warning(
+            f'rejected {topic} ({reason}{": " + detail if detail else ""}); counted in '
+            '/diagnostics', throttle_duration_sec=self.log_period)
+
+    def stamp_ok(self, topic: str, stamp_ns: int) -> bool:
+        """False (and counted) if the stamp is too far in the future."""
+        if self.max_lead_ns > 0:
+            lead = stamp_ns - now_ns(self.node)
+            if lead > self.max_lead_ns:
+                self.reject(topic, 'future', f'stamp {lead / 1e9:.3g} s ahead of the clock')
+                return False
+        return True
+
+    def state(self, msg: Any) -> tuple[int, tuple[float, ...]] | None:
+        """``(stamp_ns, values)`` of a valid /mre/state message, else None (counted)."""
+        values, reason = check_state(msg)
+        if values is None:
+            self.reject(TOPICS['state'], reason)
+            return None
+        stamp = stamp_to_ns(msg.header.stamp)
+        if not self.stamp_ok(TOPICS['state'], stamp):
+            return None
+        self.last_valid = time.monotonic()
+        return stamp, values
+
+    def scalar(self, topic: str, msg: Any, value: float) -> int | None:
+        """The stamp of a valid stamped scalar (a force), else None (counted)."""
+        if not (value == value and abs(value) != float('inf')):
+            self.reject(topic, 'non_finite')
+            return None
+        stamp = stamp_to_ns(msg.header.stamp)
+        return stamp if self.stamp_ok(topic, stamp) else None
+
+    def age(self) -> float:
+        """Seconds since the last valid state sample (nan before the first)."""
+        return math.nan if self.last_valid is None else time.monotonic() - self.last_valid
+
+    def extra(self) -> dict[str, Any]:
+        age = self.age()
+        return {'input_age_ms': age * 1e3, 'stale_input': bool(age > self.stale_timeout)}
+
+    def level(self, values: Mapping[str, Any]) -> tuple[bytes, str]:
+        """WARN 'stale input' when the state stream stopped, else :func:`default_level`."""
+        age = self.age()
+        if age > self.stale_timeout:
+            return (DiagnosticStatus.WARN,
+                    f'stale input: no valid {TOPICS["state"]} for {age:.3g} s')
+        return default_level(values)
+
+
 class StampMatcher:
     """Pairs two input streams by sample stamp (a small buffer per stream).
 
@@ -329,6 +427,7 @@ class LoopStats:
         if self.latency and self.totals['samples']:
             out.update({'run_latency_p50_ms': self._hist_quantile(0.5) / 1e6,
                         'run_latency_p99_ms': self._hist_quantile(0.99) / 1e6,
+                        'run_latency_p999_ms': self._hist_quantile(0.999) / 1e6,
                         'run_latency_max_ms': self._run_max / 1e6})
         if self._compute:
             out.update({'compute_p50_us': comp[0] / 1e3, 'compute_p99_us': comp[1] / 1e3,

@@ -48,21 +48,19 @@ from mre_control.nodes.common import (
     COIL_NAMES,
     TOPICS,
     Diagnostics,
+    InputGuard,
     LoopStats,
     StampMatcher,
     WhenMatched,
     command_qos,
     declare_specs,
-    default_level,
     group,
     now_ns,
     overlay,
-    read_state,
     refused,
     run_nodes,
     sensor_qos,
     set_stamp,
-    stamp_to_ns,
 )
 from mre_control.nodes.specs import driver_specs
 
@@ -100,6 +98,8 @@ class CurrentDriverNode(Node):
         self._stopped = False
         self._origin_ns: int | None = None
         self.stats = LoopStats(self.dt_ns, latency=not v['lockstep'])
+        self.inputs = InputGuard(self, self.stats, v['stale_timeout'],
+                                 0.0 if v['lockstep'] else v['max_stamp_lead'])
         self.diagnostics = Diagnostics(self, self.stats, level=self._level, extra=self._extra)
         self.state_sub = self.force_sub = None
         self._gate = WhenMatched(self, [self.pub], self._subscribe)
@@ -184,6 +184,8 @@ class CurrentDriverNode(Node):
         rearm = settings.guard.watchdog_timeout != self.settings.guard.watchdog_timeout
         self.values = cand
         self.settings = settings
+        self.inputs.configure(cand['stale_timeout'],
+                              0.0 if cand['lockstep'] else cand['max_stamp_lead'])
         if self.guard is not None:
             self.guard.params = settings.guard
         if rearm:
@@ -191,7 +193,8 @@ class CurrentDriverNode(Node):
         return ACCEPTED
 
     def _extra(self) -> dict[str, Any]:
-        return {'tripped': self.tripped, 'watchdog': self.guard.trips if self.guard else 0,
+        return {**self.inputs.extra(), 'tripped': self.tripped,
+                'watchdog': self.guard.trips if self.guard else 0,
                 'unmatched': self.matcher.unmatched,
                 'current_a': self.last_current if self.last_current is not None else 0.0}
 
@@ -201,7 +204,7 @@ class CurrentDriverNode(Node):
             return (DiagnosticStatus.WARN,
                     'watchdog: no force command, failsafe_current '
                     f'{self.settings.failsafe_current:g} A')
-        return default_level(values)
+        return self.inputs.level(values)
 
     def _publish(self, stamp: int, current: float) -> None:
         set_stamp(self._out.header.stamp, stamp)
@@ -210,11 +213,10 @@ class CurrentDriverNode(Node):
         self.last_current = current
 
     def _on_state(self, msg: JointState) -> None:
-        sample = read_state(msg)
-        if sample is None:
-            self.stats.count('rejected')
+        got = self.inputs.state(msg)
+        if got is None:
             return
-        stamp = stamp_to_ns(msg.header.stamp)
+        stamp, sample = got
         if self.guard is None:      # I_{-1}: what the plant holds at the start
             self.guard = CurrentGuard(self.settings.guard, sample[5], self._now(stamp))
             self.last_current = self.guard.current
@@ -222,17 +224,16 @@ class CurrentDriverNode(Node):
 
     def _on_force(self, msg: WrenchStamped) -> None:
         u = msg.wrench.force.z
-        if not (u == u and abs(u) != float('inf')):
-            self.stats.count('rejected')
-            return
-        self._put(1, stamp_to_ns(msg.header.stamp), u)
+        stamp = self.inputs.scalar(TOPICS['force'], msg, u)
+        if stamp is not None:
+            self._put(1, stamp, u)
 
     def _put(self, i: int, stamp: int, value: Any) -> None:
         got = self.matcher.put(i, stamp, value)
         if got is None:
             return
         if got == 'repeat':
-            self.stats.count('repeats')
+            self.stats.count('duplicates')
             self.pub.publish(self._out)       # a re-sent sample: answer it again
             return
         if got == 'late':

@@ -18,27 +18,24 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from mre_control.core.absorber import hysteretic_stiffness
 from mre_control.core.errors import ParameterError
-from mre_control.core.observer import HysteresisObserver, ObserverParams
+from mre_control.core.observer import ObserverParams, StampedObserver
 from mre_control.core.params import PlantParams
 from mre_control.nodes.common import (
     ACCEPTED,
     TOPICS,
     Diagnostics,
+    InputGuard,
     LoopStats,
     WhenMatched,
     declare_specs,
-    default_level,
     group,
     now_ns,
     overlay,
-    read_state,
     refused,
     run_nodes,
     sensor_qos,
     set_stamp,
-    stamp_to_ns,
 )
 from mre_control.nodes.specs import observer_specs
 
@@ -63,16 +60,18 @@ class HysteresisObserverNode(Node):
         v = self.values
         self.dt = 1.0 / v['rate_hz']
         self.dt_ns = int(round(1e9 / v['rate_hz']))
-        self.core = HysteresisObserver(observer_params(v), PlantParams(**group(v, 'nominal')),
-                                       self.dt)
+        self.core = StampedObserver(observer_params(v), PlantParams(**group(v, 'nominal')),
+                                    self.dt, RESTART_GAP_S)
         depth = int(v['qos_depth'])
         self.pub = self.create_publisher(WrenchStamped, TOPICS['hysteresis'],
                                          sensor_qos(depth, reliable=bool(v['lockstep'])))
         self._out = WrenchStamped()
         self._out.header.frame_id = 'mre_absorber'
-        self.last_stamp: int | None = None
         self.stats = LoopStats(self.dt_ns, latency=not v['lockstep'])
-        self.diagnostics = Diagnostics(self, self.stats, level=default_level)
+        self.inputs = InputGuard(self, self.stats, v['stale_timeout'],
+                                 0.0 if v['lockstep'] else v['max_stamp_lead'])
+        self.diagnostics = Diagnostics(self, self.stats, level=self.inputs.level,
+                                       extra=self._extra)
         self.state_sub = None
         self._gate = WhenMatched(self, [self.pub], self._subscribe)
         self.add_on_set_parameters_callback(self._on_set)
@@ -91,39 +90,30 @@ class HysteresisObserverNode(Node):
         self.values = cand
         self.core.params = op          # memory (estimate, last sample) carries over
         self.core.nominal = nominal
+        self.inputs.configure(cand['stale_timeout'],
+                              0.0 if cand['lockstep'] else cand['max_stamp_lead'])
         return ACCEPTED
+
+    def _extra(self) -> dict[str, Any]:
+        return {**self.inputs.extra(), 'observer_resets': self.core.core.resets,
+                'restarts': self.core.restarts}
 
     def _on_state(self, msg: JointState) -> None:
         recv = now_ns(self)
         t_start = time.perf_counter_ns()
-        sample = read_state(msg)
-        if sample is None:
-            self.stats.count('rejected')
+        got = self.inputs.state(msg)
+        if got is None:
             return
-        stamp = stamp_to_ns(msg.header.stamp)
-        last = self.last_stamp
+        stamp, (xs, vs, xu, vu, _, current) = got
+        last = self.core.last_stamp
         if last is not None and stamp <= last:
             if stamp == last:
-                self.stats.count('repeats')
+                self.stats.count('duplicates')
                 self.pub.publish(self._out)      # a re-sent sample: answer it again
             else:
                 self.stats.count('late')
             return
-        xs, vs, xu, vu, _, current = sample
-        x = xs - xu
-        v = vs - vu
-        s = vs + self.core.params.lam * xs
-        if last is None or stamp - last > RESTART_GAP_S * 1e9:
-            op = self.core.params
-            self.core.reset(x, v, s)
-            self.core.phi_hat = (hysteretic_stiffness(current, self.core.nominal) * op.state0
-                                 if op.form == 'z' else op.state0)
-            phi_hat = self.core.phi_hat
-        else:
-            # Normally one period; after lost samples the observer spans the whole gap.
-            self.core.dt = max(1, round((stamp - last) / self.dt_ns)) * self.dt
-            phi_hat = self.core.update(x, v, s, current)
-        self.last_stamp = stamp
+        phi_hat = self.core.update(stamp, xs, vs, xu, vu, current)
         out = self._out
         set_stamp(out.header.stamp, stamp)
         out.wrench.force.z = float(phi_hat)

@@ -139,23 +139,60 @@ def common_specs() -> list[ParamSpec]:
     ]
 
 
+def input_specs() -> list[ParamSpec]:
+    """Input checks of the nodes that take /mre/state (observer, controller, driver)."""
+    return [
+        _spec('stale_timeout', 0.1, 'Report stale input (/diagnostics WARN \'stale input\') '
+              'when no valid /mre/state sample has arrived for this long [s], once samples '
+              'have arrived.', 1e-3, 3600.0),
+        _spec('max_stamp_lead', 1.0, 'Real time: reject a sample stamped more than this '
+              'far ahead of the node clock [s] (a clock jump or a foreign publisher); 0 '
+              'disables the check (hosts without synchronised clocks). Lockstep stamps are '
+              'simulated time and are not checked.', 0.0, 3600.0),
+    ]
+
+
 def controller_specs() -> list[ParamSpec]:
     """switching_controller: every ControllerParams field and the nominal model."""
     base = ControllerParams()
-    out = common_specs()
+    out = common_specs() + input_specs()
     for f in fields(ControllerParams):
         text, lo, hi = _CONTROLLER_FIELDS[f.name]
         value = getattr(base, f.name)
         value = value if isinstance(value, (str, int)) else float(value)
         out.append(_spec(f.name, value, text, lo, hi, _CONTROLLER_CHOICES.get(f.name, ()),
                          f.name in _CONTROLLER_READ_ONLY))
-    return out + plant_field_specs('nominal', 'Controller\'s nominal model')
+    return out + observer_copy_specs() + plant_field_specs('nominal',
+                                                           'Controller\'s nominal model')
+
+
+HYSTERESIS_SOURCES = ('internal', 'topic')
+
+
+def observer_copy_specs() -> list[ParamSpec]:
+    """The controller's own observer: where Phi^ comes from, and the observer settings
+    of its copy (lam is the controller's own)."""
+    base = ObserverParams()
+    out = [_spec('hysteresis_source', 'internal', 'Where the controller takes Phi^ from: '
+                 'internal (its own copy of the observer, fed by the same /mre/state '
+                 'sample: the observer is off the critical path, one DDS hop fewer) or '
+                 'topic (/mre/hysteresis from the hysteresis_observer node, matched by '
+                 'stamp) (structural).', choices=HYSTERESIS_SOURCES, read_only=True)]
+    for f in fields(ObserverParams):
+        if f.name == 'lam':
+            continue
+        text, lo, hi = _OBSERVER_FIELDS[f.name]
+        value = getattr(base, f.name)
+        out.append(_spec(f'observer.{f.name}', value if isinstance(value, str) else float(value),
+                         f'Own observer (hysteresis_source internal): {text}', lo, hi,
+                         _OBSERVER_CHOICES.get(f.name, ()), f.name in _OBSERVER_READ_ONLY))
+    return out
 
 
 def observer_specs() -> list[ParamSpec]:
     """hysteresis_observer: every ObserverParams field and the nominal model."""
     base = ObserverParams()
-    out = common_specs()
+    out = common_specs() + input_specs()
     for f in fields(ObserverParams):
         text, lo, hi = _OBSERVER_FIELDS[f.name]
         value = getattr(base, f.name)
@@ -175,7 +212,7 @@ def lockstep_spec() -> ParamSpec:
 
 def driver_specs() -> list[ParamSpec]:
     """current_driver: the nominal model, the current limit, the watchdog."""
-    return common_specs() + [
+    return common_specs() + input_specs() + [
         _spec('i_max', float(ControllerParams().i_max), _CONTROLLER_FIELDS['i_max'][0],
               0.0, 100.0),
         _spec('slew_rate', 0.0, 'Largest change of the commanded current [A/s] (the '

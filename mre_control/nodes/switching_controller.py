@@ -1,13 +1,21 @@
 """switching_controller: the singularity-free switching adaptive controller (30) and its
 baselines (:class:`mre_control.core.controller.SwitchingController`) as a ROS node.
 
-Holds ``/mre/state`` sample k and ``/mre/hysteresis`` Phi^_k, matched by stamp, calls
-``SwitchingController.step`` and publishes with the sample's stamp:
+Takes ``/mre/state`` sample k and Phi^_k, calls ``SwitchingController.step`` and
+publishes with the sample's stamp:
 
 * ``/mre/force_cmd`` (WrenchStamped ``force.z``): the feasible force command u [N];
 * ``/mre/controller_state`` (JointState, names in ``name``, values in ``position``):
   S, eta, b1^..b3^, u_a, u_ann, u_au, xi, excess, u_c, u_min, u_max, eps^ (SI; the
   estimates and xi after the step, as `mre simulate` logs them).
+
+Phi^_k comes from the controller's own copy of the observer
+(:class:`mre_control.core.observer.StampedObserver`, settings ``observer.*``), fed by the
+same state sample (``hysteresis_source='internal'``, the default: the observer is off
+the critical path, so the loop has three DDS hops instead of four), or from
+``/mre/hysteresis`` matched by stamp (``hysteresis_source='topic'``). Both give the same
+Phi^ for the same samples; the hysteresis_observer node publishes it for recording
+either way.
 
 Parameters are tuned live: a set is validated by building a candidate ControllerParams
 (and nominal PlantParams) through the core, and swapped in before the next step;
@@ -28,36 +36,43 @@ from sensor_msgs.msg import JointState
 
 from mre_control.core.controller import ControllerParams, SwitchingController
 from mre_control.core.errors import ParameterError
+from mre_control.core.observer import ObserverParams, StampedObserver
 from mre_control.core.params import PlantParams
 from mre_control.nodes.common import (
     ACCEPTED,
     CONTROLLER_STATE_NAMES,
     TOPICS,
     Diagnostics,
+    InputGuard,
     LoopStats,
     StampMatcher,
     WhenMatched,
     command_qos,
     declare_specs,
-    default_level,
     group,
     now_ns,
     overlay,
-    read_state,
     refused,
     run_nodes,
     sensor_qos,
     set_stamp,
-    stamp_to_ns,
 )
+from mre_control.nodes.hysteresis_observer import RESTART_GAP_S
 from mre_control.nodes.specs import controller_specs
 
 CONTROLLER_FIELDS = tuple(f.name for f in fields(ControllerParams))
+OBSERVER_FIELDS = tuple(f.name for f in fields(ObserverParams) if f.name != 'lam')
 
 
 def controller_params(values: dict[str, Any]) -> ControllerParams:
     """ControllerParams from the node's parameter values (validated by the core)."""
     return ControllerParams().with_values(**{k: values[k] for k in CONTROLLER_FIELDS})
+
+
+def own_observer_params(values: dict[str, Any]) -> ObserverParams:
+    """The settings of the controller's own observer (``observer.*``, the shared lam)."""
+    return ObserverParams(lam=values['lam'],
+                          **{k: values[f'observer.{k}'] for k in OBSERVER_FIELDS})
 
 
 class SwitchingControllerNode(Node):
@@ -70,8 +85,11 @@ class SwitchingControllerNode(Node):
         v = self.values
         self.dt = 1.0 / v['rate_hz']
         self.dt_ns = int(round(1e9 / v['rate_hz']))
-        self.core = SwitchingController(controller_params(v),
-                                        PlantParams(**group(v, 'nominal')), self.dt)
+        nominal = PlantParams(**group(v, 'nominal'))
+        self.core = SwitchingController(controller_params(v), nominal, self.dt)
+        self.internal = v['hysteresis_source'] == 'internal'
+        self.observer = StampedObserver(own_observer_params(v), nominal, self.dt,
+                                        RESTART_GAP_S)
         depth = int(v['qos_depth'])
         self.force_pub = self.create_publisher(WrenchStamped, TOPICS['force'],
                                                command_qos(depth))
@@ -82,7 +100,9 @@ class SwitchingControllerNode(Node):
         self._cstate = JointState(name=list(CONTROLLER_STATE_NAMES))
         self.matcher = StampMatcher()
         self.stats = LoopStats(self.dt_ns, latency=not v['lockstep'])
-        self.diagnostics = Diagnostics(self, self.stats, level=default_level,
+        self.inputs = InputGuard(self, self.stats, v['stale_timeout'],
+                                 0.0 if v['lockstep'] else v['max_stamp_lead'])
+        self.diagnostics = Diagnostics(self, self.stats, level=self.inputs.level,
                                        extra=self._extra)
         self.state_sub = self.hysteresis_sub = None
         self._gate = WhenMatched(self, [self.force_pub], self._subscribe)
@@ -90,8 +110,9 @@ class SwitchingControllerNode(Node):
 
     def _subscribe(self) -> None:
         qos = sensor_qos(int(self.values['qos_depth']))
-        self.hysteresis_sub = self.create_subscription(
-            WrenchStamped, TOPICS['hysteresis'], self._on_hysteresis, qos)
+        if not self.internal:
+            self.hysteresis_sub = self.create_subscription(
+                WrenchStamped, TOPICS['hysteresis'], self._on_hysteresis, qos)
         self.state_sub = self.create_subscription(JointState, TOPICS['state'],
                                                   self._on_state, qos)
 
@@ -99,52 +120,82 @@ class SwitchingControllerNode(Node):
         try:
             cand = overlay(self.values, params, self.specs)
             cp = controller_params(cand)
+            op = own_observer_params(cand)
             nominal = PlantParams(**group(cand, 'nominal'))
         except (ParameterError, TypeError, ValueError) as exc:
             return refused(exc)
         self.values = cand
         self.core.set_params(cp)       # memory carries over (estimates, W^, xi)
         self.core.nominal = nominal
+        self.observer.params = op      # and the observer's estimate
+        self.observer.nominal = nominal
+        self.inputs.configure(cand['stale_timeout'],
+                              0.0 if cand['lockstep'] else cand['max_stamp_lead'])
         self.stats.count('parameter_sets')
         return ACCEPTED
 
     def _extra(self) -> dict[str, Any]:
-        return {'strategy': self.core.params.strategy, 'unmatched': self.matcher.unmatched}
+        return {**self.inputs.extra(), 'strategy': self.core.params.strategy,
+                'hysteresis_source': self.values['hysteresis_source'],
+                'unmatched': self.matcher.unmatched, 'controller_resets': self.core.resets,
+                'observer_resets': self.observer.core.resets}
 
     def _on_state(self, msg: JointState) -> None:
-        sample = read_state(msg)
-        if sample is None:
-            self.stats.count('rejected')
+        got = self.inputs.state(msg)
+        if got is None:
             return
-        self._put(0, stamp_to_ns(msg.header.stamp), sample[:4])
+        stamp, values = got
+        if not self.internal:
+            self._put(0, stamp, values[:4])
+            return
+        last = self.matcher.last
+        if last is not None and stamp <= last:
+            self._answer_old(stamp == last)
+            return
+        self.matcher.last = stamp
+        phi_hat = self.observer.update(stamp, *values[:4], values[5])
+        self._step(stamp, last, values[:4], phi_hat)
 
     def _on_hysteresis(self, msg: WrenchStamped) -> None:
         phi = msg.wrench.force.z
-        if not (phi == phi and abs(phi) != float('inf')):
-            self.stats.count('rejected')
-            return
-        self._put(1, stamp_to_ns(msg.header.stamp), phi)
+        stamp = self.inputs.scalar(TOPICS['hysteresis'], msg, phi)
+        if stamp is not None:
+            self._put(1, stamp, phi)
+
+    def _answer_old(self, duplicate: bool) -> None:
+        """A sample at or before the last one processed: no state is touched."""
+        if duplicate:
+            self.stats.count('duplicates')
+            self.force_pub.publish(self._force)   # a re-sent sample: answer it again
+            self.state_pub.publish(self._cstate)
+        else:
+            self.stats.count('late')
 
     def _put(self, i: int, stamp: int, value: Any) -> None:
         last = self.matcher.last
         got = self.matcher.put(i, stamp, value)
         if got is None:
             return
-        if got == 'repeat':
-            self.stats.count('repeats')
-            self.force_pub.publish(self._force)   # a re-sent sample: answer it again
-            self.state_pub.publish(self._cstate)
+        if got in ('repeat', 'late'):
+            self._answer_old(got == 'repeat')
             return
-        if got == 'late':
-            self.stats.count('late')
-            return
+        self._step(stamp, last, *got)
+
+    def _step(self, stamp: int, last: int | None, sample: Sequence[float],
+              phi_hat: float) -> None:
         recv = now_ns(self)
         t_start = time.perf_counter_ns()
-        (xs, vs, xu, vu), phi_hat = got
+        xs, vs, xu, vu = sample
         core = self.core
         core.dt = (self.dt if last is None
                    else max(1, round((stamp - last) / self.dt_ns)) * self.dt)
+        resets = core.resets
         out = core.step(xs, vs, xu, vu, phi_hat)
+        if core.resets != resets:
+            self.get_logger().error(
+                'controller memory diverged (non-finite or beyond estimate_limit): reset '
+                'to the initial estimates, this sample served by the passive law',
+                throttle_duration_sec=1.0)
         st = core.state
         set_stamp(self._force.header.stamp, stamp)
         self._force.wrench.force.z = float(out.force)

@@ -102,7 +102,7 @@ def test_mre_run_settings_become_node_overrides():
                                                'current_driver', 'plant_simulator'))
     assert ctrl['k_sliding'] == 5.0 and isinstance(ctrl['k_sliding'], float)
     assert ctrl['nominal.k0a'] == obs['nominal.k0a'] == drv['nominal.k0a'] == 2e4
-    assert ctrl['lam'] == obs['lam'] == 3.0 and obs['c6'] == 2.0
+    assert ctrl['lam'] == obs['lam'] == 3.0 and obs['c6'] == ctrl['observer.c6'] == 2.0
     assert plant['road'] == 'start=0.2' and plant['plant.ms'] == 3.0
     assert plant['substeps'] == 2 and plant['scenario'] == 'sine'
     assert plant['duration'] == 5.0                      # the scenario's default

@@ -162,3 +162,27 @@ def test_effective_params_resolve_like_rclpy(tmp_path: Path):
     finally:
         rclpy.try_shutdown(context=ctx)
     assert got == eff[CONTROLLER]
+
+
+def test_the_controllers_own_observer_must_equal_the_observer_node():
+    """With hysteresis_source internal the loop runs on the controller's copy: a copy
+    that differs from the hysteresis_observer node (whose estimate is what a bag records)
+    is refused, naming both; through the topic it is allowed."""
+    from mre_control.core.errors import ParameterError
+    from mre_control.suite import (
+        CONTROLLER,
+        OBSERVER,
+        config_from_params,
+        default_params_file,
+        effective_params,
+        read_params_file,
+    )
+    base = read_params_file(default_params_file())
+    both = effective_params([base, {OBSERVER: {'c6': 4.0}, CONTROLLER: {'observer.c6': 4.0}}])
+    assert config_from_params(both, duration=1.0).observer.c6 == 4.0
+    one = effective_params([base, {OBSERVER: {'c6': 4.0}}])
+    with pytest.raises(ParameterError, match='observer.c6'):
+        config_from_params(one, duration=1.0)
+    topic = effective_params([base, {OBSERVER: {'c6': 4.0},
+                                     CONTROLLER: {'hysteresis_source': 'topic'}}])
+    assert config_from_params(topic, duration=1.0).observer.c6 == 4.0

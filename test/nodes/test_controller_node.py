@@ -24,7 +24,9 @@ def controller(ros):
 
     from mre_control.nodes.common import TOPICS, command_qos, sensor_qos
     from mre_control.nodes.switching_controller import SwitchingControllerNode
-    node = ros.add(SwitchingControllerNode(context=ros.context))
+    node = ros.add(SwitchingControllerNode(
+        context=ros.context,      # Phi^ from the topic: the tests choose it per sample
+        parameter_overrides=[Parameter('hysteresis_source', value='topic')]))
     forces = ros.collect(WrenchStamped, TOPICS['force'], command_qos())
     states = ros.collect(JointState, TOPICS['controller_state'], command_qos())
     assert ros.spin_until(lambda: node.state_sub is not None), 'never subscribed'
@@ -67,6 +69,38 @@ def test_force_equals_the_core_in_either_arrival_order(ros, msgs, controller):
         assert values['eps_hat'] == ref.state.eps and values['u_max'] == out.u_max
         commanded.append(out.force)
     assert any(f != 0.0 for f in commanded)     # not a trivially zero stretch
+
+
+def test_own_observer_equals_the_core_observer_and_needs_no_topic(ros, msgs):
+    """hysteresis_source internal (the default): Phi^ from the controller's own copy of
+    the observer, from the same state sample; no /mre/hysteresis is needed."""
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import JointState
+
+    from mre_control.core.controller import ControllerParams, SwitchingController
+    from mre_control.core.observer import ObserverParams, StampedObserver
+    from mre_control.core.params import PlantParams
+    from mre_control.nodes.common import TOPICS, command_qos, sensor_qos
+    from mre_control.nodes.switching_controller import SwitchingControllerNode
+    op = ObserverParams(c6=3.0)
+    node = ros.add(SwitchingControllerNode(
+        context=ros.context, parameter_overrides=[Parameter('observer.c6', value=3.0)]))
+    assert node.values['hysteresis_source'] == 'internal'
+    forces = ros.collect(WrenchStamped, TOPICS['force'], command_qos())
+    assert ros.spin_until(lambda: node.state_sub is not None), 'never subscribed'
+    assert node.hysteresis_sub is None
+    state_pub = ros.publisher(JointState, TOPICS['state'], sensor_qos())
+    ref = SwitchingController(ControllerParams(), PlantParams(), 1e-3)
+    obs = StampedObserver(op, PlantParams(), 1e-3)
+    phis = []
+    for k, (xs, vs, xu, vu, _) in enumerate(SAMPLES):
+        current = 0.5 * k
+        state_pub.publish(msgs.state(T0 + k * DT_NS, xs, vs, xu, vu, current=current))
+        assert ros.spin_until(lambda: len(forces) > k, timeout=5.0)
+        phi = obs.update(T0 + k * DT_NS, xs, vs, xu, vu, current)
+        phis.append(phi)
+        assert forces[-1].wrench.force.z == ref.step(xs, vs, xu, vu, phi).force
+    assert node.observer.phi_hat == phis[-1] and any(p != 0.0 for p in phis)
 
 
 def test_unmatched_and_bad_inputs_give_no_command(ros, msgs, controller):

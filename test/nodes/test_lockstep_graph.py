@@ -11,6 +11,9 @@ pytestmark = pytest.mark.ros
 
 CASES = {
     'bump/proposed': ({'scenario': 'bump', 'road': 'start=0.1'}, {}),
+    # Phi^ through /mre/hysteresis instead of the controller's own observer copy
+    'bump/proposed/hysteresis_topic': ({'scenario': 'bump', 'road': 'start=0.1'},
+                                       {'hysteresis_source': 'topic'}),
     'sine/skyhook/substeps': ({'scenario': 'sine', 'substeps': 2}, {'strategy': 'skyhook'}),
     'random/adaptive/literal': ({'scenario': 'random', 'plant_set': 'table1_literal_si'},
                                 {'strategy': 'adaptive', 'k_sliding': 4.0}),

@@ -85,7 +85,7 @@ def test_malformed_and_repeated_samples(ros, msgs, observer):
     # A repeated stamp (lockstep re-send) is answered with the cached estimate.
     again = _send(ros, pub, out, msgs.state(T0, 0.5, 0.5, 0.0, 0.0))
     assert again.wrench.force.z == first.wrench.force.z
-    assert node.stats.totals['repeats'] == 1
+    assert node.stats.totals['duplicates'] == 1
     # An older stamp is late: no answer.
     _send(ros, pub, out, msgs.state(T0 - DT_NS, 0.001, 0.01, 0.0, 0.0), expect=False)
     assert node.stats.totals['late'] == 1
