@@ -70,3 +70,36 @@ def test_driver_publishes_the_failsafe_current_on_stop(ros_env, ros_client, sig)
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+@pytest.mark.slow
+def test_single_process_suite_stops_on_the_failsafe_current(start_mre, tmp_path):
+    """`mre run --single-process`, Ctrl-C: the driver inside the one suite process still
+    publishes the fail-safe current before exiting, and the recorder (stopped after the
+    suite) has it as the run's last current."""
+    import time
+
+    from mre_control.bag.reader import read_bag
+    out = tmp_path / 'run'
+    proc = start_mre('run', '--single-process', '--duration', '0', '--quiet',
+                     '--set', 'failsafe_current=0.25', '--set', 'watchdog_timeout=10',
+                     '--out', str(out))
+    deadline = time.monotonic() + 60.0
+    bag = out / 'bag'
+    # running once the recorder has flushed samples (it flushes at least every 1 s)
+    while time.monotonic() < deadline and proc.poll() is None:
+        mcaps = list(bag.glob('*.mcap')) if bag.exists() else []
+        if mcaps and mcaps[0].stat().st_size > 200_000:
+            break
+        time.sleep(0.5)
+    assert proc.poll() is None, proc.communicate()
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    currents = read_bag(bag, ['/mre/current_cmd'])['/mre/current_cmd']
+    values = [m.effort[0] for m in currents.messages]
+    assert len(values) > 100, err
+    assert values[-1] == 0.25, values[-5:]
+    assert any(v != 0.25 for v in values[:-1])       # it was controlling before
+    assert currents.stamps_ns[-1] > currents.stamps_ns[-2]     # stamped at the stop
