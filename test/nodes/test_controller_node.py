@@ -126,17 +126,50 @@ def _all_params(node):
     ('rbf_count', 9, 'read-only'),                       # structural
     ('nominal.alpha_a', 0.99, 'alpha'),                  # core: alpha(I) < 1 at i_max
 ])
-def test_invalid_set_is_refused_and_changes_nothing(ros, controller, name, value, reason):
+def test_invalid_set_is_refused_and_changes_nothing(ros, msgs, controller, name, value,
+                                                    reason):
     node = controller[0]
     if name == 'i_max':
         assert node.set_parameters([Parameter('passive_current', value=3.0)])[0].successful
+    for k, sample in enumerate(SAMPLES[:3]):       # a memory away from its initial values
+        _step(ros, msgs, controller, k, sample)
     before = _all_params(node)
     params_before, nominal_before = node.core.params, node.core.nominal
+    memory = (node.core.state, node.core.last, node.observer.core.state, node.matcher.last)
     result = node.set_parameters([Parameter(name, value=value)])[0]
     assert result.successful is False
     assert reason in result.reason, result.reason
     assert _all_params(node) == before
     assert node.core.params is params_before and node.core.nominal is nominal_before
+    assert (node.core.state, node.core.last, node.observer.core.state,
+            node.matcher.last) == memory
+    # and the next step is the one the old parameters give
+    from mre_control.core.controller import control_step
+    force, _ = _step(ros, msgs, controller, 3, SAMPLES[3])
+    xs, vs, xu, vu, phi = SAMPLES[3]
+    _, out = control_step((xs, vs, xu, vu), phi, memory[0], params_before, nominal_before, 1e-3)
+    assert force.wrench.force.z == out.force
+
+
+def test_a_diverging_memory_is_reset_served_passively_and_reported(ros, msgs, controller):
+    """An estimate beyond estimate_limit (here made tiny live): the memory returns to
+    its initial values, the sample gets the passive law's force, and it is counted."""
+    from dataclasses import replace
+
+    from mre_control.core.controller import control_step, controller_init
+    node = controller[0]
+    for k, sample in enumerate(SAMPLES[:3]):
+        _step(ros, msgs, controller, k, sample)
+    assert node.set_parameters([Parameter('estimate_limit', value=1e-12)])[0].successful
+    force, _ = _step(ros, msgs, controller, 3, SAMPLES[3])
+    params = node.core.params
+    assert node.core.resets == 1 and node._extra()['controller_resets'] == 1
+    assert node.core.state == controller_init(params)
+    xs, vs, xu, vu, _ = SAMPLES[3]
+    _, passive = control_step((xs, vs, xu, vu), 0.0, node.core.state,
+                              replace(params, strategy='passive'), node.core.nominal, 1e-3)
+    assert force.wrench.force.z == passive.force
+    assert all(map(math.isfinite, (force.wrench.force.z, node.core.state.b1)))
 
 
 def test_atomic_set_is_all_or_nothing(ros, controller):

@@ -218,10 +218,12 @@ def test_invalid_set_is_refused_and_changes_nothing(ros, driver, name, value, re
     node = driver[0]
     before = _all_params(node)
     settings = node.settings
+    memory = (node.last_current, node.guard, node.matcher.last, node.watchdog_timer)
     result = node.set_parameters([Parameter(name, value=value)])[0]
     assert result.successful is False
     assert reason in result.reason, result.reason
     assert _all_params(node) == before and node.settings is settings
+    assert (node.last_current, node.guard, node.matcher.last, node.watchdog_timer) == memory
 
 
 def test_invalid_guard_combination_is_refused_and_changes_nothing(ros, msgs, driver):

@@ -106,11 +106,13 @@ def test_invalid_set_is_refused_and_changes_nothing(ros, observer, name, value, 
     node, _, _ = observer
     before = _all_params(node)
     core_before = (node.core.params, node.core.nominal)
+    memory = (node.core.core.state, node.core.phi_hat, node.core.last_stamp)
     result = node.set_parameters([Parameter(name, value=value)])[0]
     assert result.successful is False
     assert reason in result.reason
     assert _all_params(node) == before
     assert (node.core.params, node.core.nominal) == core_before
+    assert (node.core.core.state, node.core.phi_hat, node.core.last_stamp) == memory
 
 
 def test_valid_set_takes_effect_at_the_next_step(ros, msgs, observer):
