@@ -77,9 +77,6 @@ def test_bridge_process_serves_and_stops_with_a_stalled_viewer(ros_env, ros, fre
             proc.wait()
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    'fails in fresh-clone CI runs ("server closed the connection" before 20 samples) '
-    'but passes in the working tree; under investigation (issue 8 note)'))
 def test_mre_run_foxglove_serves_the_run_without_delaying_it(ros_env, free_port, tmp_path):
     """``mre run --foxglove PORT``: a client sees the run's state; the plant does not wait
     for the bridge (it subscribes only when watched)."""
@@ -92,7 +89,7 @@ def test_mre_run_foxglove_serves_the_run_without_delaying_it(ros_env, free_port,
     port = free_port()
     out = tmp_path / 'run'
     t0 = time.monotonic()
-    # 8 s of run: the client must see the plant's 1 Hz 'running' diagnostics and then 20
+    # 8 s of run: the client must see the plant's 1 Hz diagnostics running and then 20
     # state samples before the run ends, on a loaded CI machine too.
     run = subprocess.Popen([sys.executable, '-m', 'mre_control.cli', 'run', '--duration', '8',
                             '--no-record', '--quiet', '--foxglove', str(port),
@@ -113,8 +110,12 @@ def test_mre_run_foxglove_serves_the_run_without_delaying_it(ros_env, free_port,
         diag = client.decoder(suite.DIAGNOSTICS)
         running = False
         for m in client.messages(duration=20.0):
-            running = any(st.name == '/plant_simulator' and st.message == 'running'
-                          for st in diag(m.data).status)
+            # Running once it has published samples. (Not its message 'running': on a
+            # loaded machine the plant reports WARN 'missed_periods=N' from the start,
+            # which is why this test used to fail in CI.)
+            running = any(st.name == '/plant_simulator' and int(
+                {kv.key: kv.value for kv in st.values}.get('sample', '0')) > 0
+                for st in diag(m.data).status)
             if running:
                 break
         assert running, 'the plant never reported running'
