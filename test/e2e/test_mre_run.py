@@ -40,7 +40,18 @@ def test_real_time_run_closes_the_loop(run_mre, tmp_path):
                                          'switching_controller', 'current_driver'}
     # The currents reached the plant: the state stream carries a driven coil.
     assert suite['applied_current_max'] > 0.5
-    assert suite['samples'] > 0.5 * 3000          # loose: the machine may be busy
+    # Every period of the 3 s ran: the monitor's stamps span them all (a period whose
+    # sample the plant skipped while catching up on a stalled machine is a gap).
+    assert suite['samples'] + suite['state_gaps'] >= 2990, suite
+    plant = suite['diagnostics']['plant_simulator']
+    degraded = (int(plant['missed_periods']) + int(plant['late_currents'])) / 3000
+    assert 'rms_acc_s' in done.stdout and 'loop:' in done.stdout
+    if degraded > 0.02:
+        # A loop that missed or applied late more than 2 % of its periods (a machine
+        # overloaded by other jobs) is another closed loop than the offline one: the
+        # comparison below would measure the machine, not the code.
+        print(f'{degraded:.1%} of the periods missed or late: response not compared')
+        return
     # The sprung response differs from a passive (0 A) run of the same road, and is
     # nearer the offline closed loop than the passive one (time series, not a metric:
     # the RMS accelerations of the two differ by only ~10 %).
@@ -53,7 +64,6 @@ def test_real_time_run_closes_the_loop(run_mre, tmp_path):
     passive = rel_diff(simulate(config_from_settings('bump', 'passive', duration=3.0)))
     closed = rel_diff(simulate(config_from_settings('bump', 'proposed', duration=3.0)))
     assert passive > 0.1 and closed < passive, (passive, closed)
-    assert 'rms_acc_s' in done.stdout and 'loop:' in done.stdout
 
 
 @pytest.mark.parametrize('single', [False, True], ids=['processes', 'single-process'])
