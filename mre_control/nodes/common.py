@@ -567,6 +567,14 @@ def _stopping(wait: float = 1.0, signalled: threading.Event | None = None) -> bo
     return True
 
 
+def _exit_anyway(code: int) -> None:
+    """The clean-up took longer than EXIT_GRACE: say so (tests look for it), then exit."""
+    try:
+        os.write(2, f'clean-up exceeded EXIT_GRACE={EXIT_GRACE:g} s: exiting anyway\n'.encode())
+    finally:
+        os._exit(code)
+
+
 def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None,
               stop_hooks: bool = False) -> int:
     """``main()`` of the suite's executables: init, build the nodes, spin them on one
@@ -643,7 +651,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
         # ~60 stops when an EventsExecutor still held it). And if cleaning up takes longer
         # than EXIT_GRACE all the same, the process exits anyway: a node that does not
         # stop on a signal would leave the coil uncontrolled.
-        guard = threading.Timer(EXIT_GRACE, lambda: os._exit(code))
+        guard = threading.Timer(EXIT_GRACE, _exit_anyway, (code,))
         guard.daemon = True
         guard.start()
         steps = [getattr(n, 'on_shutdown', None) for n in nodes]

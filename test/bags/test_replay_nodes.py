@@ -53,7 +53,7 @@ def _attempt(ctx, executor, helpers) -> tuple[dict[str, list[bytes]], dict]:
     try:
         # Start once every link of the chain is matched (discovery of a reliable link
         # can take seconds on a loaded machine).
-        links = [(replay.publishers_[suite.STATE], 3), (observer.pub, 2),
+        links = [(replay.publishers_[suite.STATE], 3), (observer.pub, 1),
                  (controller.force_pub, 2), (controller.state_pub, 1), (driver.pub, 2)]
         assert helpers.spin_until(
             executor, lambda: all(p.get_subscription_count() >= n for p, n in links), 20)

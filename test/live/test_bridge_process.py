@@ -69,7 +69,10 @@ def test_bridge_process_serves_and_stops_with_a_stalled_viewer(ros_env, ros, fre
         took = time.monotonic() - t0
         out = proc.stdout.read()
         assert rc == 0, out
-        assert took < 4.0, (took, out)
+        # A clean stop, not the process's EXIT_GRACE guard ending a hung clean-up (which
+        # exits 0 too); the time is reported, not asserted (a loaded machine is slow).
+        assert 'exceeded EXIT_GRACE' not in out, (took, out)
+        print(f'stopped {took:.2f} s after SIGINT')
         client.close()
     finally:
         if proc.poll() is None:

@@ -137,7 +137,8 @@ def test_a_parameter_set_while_connected_shows_in_the_stream(ros, bridge):
     from mre_control.nodes.switching_controller import SwitchingControllerNode
 
     node = bridge()
-    ctl = ros.add(SwitchingControllerNode(context=ros.context))
+    ctl = ros.add(SwitchingControllerNode(     # Phi^ from the test: through the topic
+        context=ros.context, parameter_overrides=[Parameter('hysteresis_source', value='topic')]))
     client = _client(node, [suite.CONTROLLER_STATE])
     got: list = []
     client.subscribe(suite.CONTROLLER_STATE)
