@@ -2,6 +2,8 @@
 
 Offline part: the single-run real-time factor and the batch closed-loop throughput,
 each the median of several repeats with its spread (these machines are noisy).
+Suite part (``--suite``) and soak (``--soak``): :mod:`mre_control.bench_suite`.
+``mre bench`` with neither ``--offline`` nor ``--suite`` runs both.
 """
 from __future__ import annotations
 
@@ -10,10 +12,15 @@ import os
 from pathlib import Path
 import platform
 import statistics
+import sys
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
+
+QUICK = {'repeats': 1, 'suite_duration': 2.0, 'rates': (1000.0,)}
+"""``--quick``: a smoke configuration (one repeat, 2 s runs, 1000 Hz only)."""
+DEFAULTS = {'repeats': 5, 'suite_duration': 5.0, 'rates': (500.0, 1000.0, 2000.0)}
 
 
 def machine_info() -> dict[str, Any]:
@@ -26,8 +33,16 @@ def machine_info() -> dict[str, Any]:
                 break
     except OSError:
         pass
+    versions = {}
+    from importlib import metadata
+    for key, dist in (('rclpy', 'ros-jazzy-rclpy'), ('psutil', 'psutil')):
+        try:
+            versions[key] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            versions[key] = None
     return {'cpu': model or platform.processor(), 'cores': os.cpu_count(),
-            'python': platform.python_version(), 'numpy': np.__version__,
+            'python': platform.python_version(), 'numpy': np.__version__, **versions,
+            'rmw': os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp (default)'),
             'platform': platform.platform(), 'date': time.strftime('%Y-%m-%d %H:%M:%S')}
 
 
@@ -75,18 +90,74 @@ def _fmt(stat: dict[str, float], unit: str) -> str:
             f'n={stat["n"]})')
 
 
-def run_bench(out: Path, repeats: int = 5) -> dict[str, Any]:
-    """Run the benchmarks, print a table and write ``out`` (JSON)."""
-    result = {'machine': machine_info(), 'offline': offline(repeats)}
-    print(f'machine: {result["machine"]["cpu"]} x{result["machine"]["cores"]}, '
-          f'python {result["machine"]["python"]}, numpy {result["machine"]["numpy"]}')
-    for strategy, stat in result['offline']['single_run_rt_factor'].items():
+def print_offline(result: dict[str, Any]) -> None:
+    """The offline figures, one line each."""
+    for strategy, stat in result['single_run_rt_factor'].items():
         print(f'offline single run, 10 s bump at 1 kHz, {strategy:9s}: '
               f'{_fmt(stat, "x real time")}')
-    for workers, stat in result['offline']['batch_steps_per_s'].items():
+    for workers, stat in result['batch_steps_per_s'].items():
         print(f'offline batch, 2000 runs x 1000 steps, {workers}: '
               f'{_fmt(stat, "steps/s")}')
+
+
+def _header(machine: dict[str, Any]) -> str:
+    return (f'machine: {machine["cpu"]} x{machine["cores"]}, python {machine["python"]}, '
+            f'numpy {machine["numpy"]}, rclpy {machine.get("rclpy")}, load average '
+            f'{" ".join(f"{x:.2f}" for x in os.getloadavg())}')
+
+
+def _write(out: Path, result: dict[str, Any]) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + '\n')
+    out.write_text(json.dumps(result, indent=2, default=str) + '\n')
     print(f'written {out}')
+
+
+def run_bench(out: Path, repeats: int | None = 5, *, offline_part: bool = True,
+              suite_part: bool = False, quick: bool = False,
+              suite_duration: float | None = None, rates: Sequence[float] | None = None,
+              executors: Sequence[str] | None = None, runs_dir: Path | None = None,
+              command: Sequence[str] | None = None) -> dict[str, Any]:
+    """Run the benchmarks, print a table and write ``out`` (JSON).
+
+    ``quick`` fills what is not given from :data:`QUICK` instead of :data:`DEFAULTS`.
+    """
+    preset = QUICK if quick else DEFAULTS
+    reps = int(repeats if repeats is not None else preset['repeats'])
+    result: dict[str, Any] = {
+        'machine': machine_info(), 'command': list(command if command is not None
+                                                    else sys.argv),
+        'date': time.strftime('%Y-%m-%d %H:%M:%S %z'), 'quick': quick,
+        'loadavg_start': os.getloadavg()}
+    print(_header(result['machine']))
+    if offline_part:
+        result['offline'] = offline(reps)
+        print_offline(result['offline'])
+    if suite_part:
+        from mre_control import bench_suite as bs
+        configs = bs.matrix(rates or preset['rates'], executors or bs.EXECUTORS)
+        duration = float(suite_duration or preset['suite_duration'])
+        print(f'suite: {len(configs)} configurations x {reps} repeats, {duration:g} s each, '
+              'round robin')
+        suite = bs.run_suite(configs, reps, duration, runs_dir)
+        result['suite'] = suite
+        print(bs.format_suite(suite['summary'], suite['goals']))
+    result['loadavg_end'] = os.getloadavg()
+    _write(out, result)
+    return result
+
+
+def run_soak_bench(out: Path, seconds: float = 600.0, interval: float = 5.0,
+                   runs_dir: Path | None = None,
+                   command: Sequence[str] | None = None) -> dict[str, Any]:
+    """``mre bench --soak``: one long real-time run; print the summary, write JSON."""
+    from mre_control import bench_suite as bs
+    machine = machine_info()
+    print(_header(machine))
+    print(f'soak: starting {seconds:g} s at 1000 Hz with recording (one line a minute)')
+    soak = bs.run_soak(seconds, interval, runs_dir=runs_dir)
+    result = {'machine': machine, 'command': list(command if command is not None
+                                                  else sys.argv),
+              'date': time.strftime('%Y-%m-%d %H:%M:%S %z'), **soak}
+    print(bs.format_soak(soak))
+    _write(out, result)
     return result

@@ -62,9 +62,41 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _floats(text: str | None, name: str) -> list[float] | None:
+    if text is None:
+        return None
+    try:
+        values = [float(x) for x in text.split(',') if x.strip()]
+    except ValueError:
+        raise ParameterError(name, text, 'comma-separated numbers') from None
+    if not values or any(not math.isfinite(v) or v <= 0 for v in values):
+        raise ParameterError(name, text, 'comma-separated positive numbers')
+    return values
+
+
 def _bench(args: argparse.Namespace) -> int:
-    from mre_control.bench import run_bench
-    run_bench(Path(args.out), args.repeats)
+    from mre_control.bench import run_bench, run_soak_bench
+    from mre_control.bench_suite import EXECUTORS
+    for name in ('repeats', 'suite_duration', 'soak', 'soak_interval'):
+        value = getattr(args, name)
+        if value is not None and not value > 0:
+            raise ParameterError(f'--{name.replace("_", "-")}', value, '> 0')
+    runs_dir = Path(args.runs_dir) if args.runs_dir else None
+    if args.soak is not None:
+        if args.offline or args.suite:
+            raise ParameterError('--soak', args.soak, 'used without --offline and --suite')
+        run_soak_bench(Path(args.out or 'out/soak.json'), args.soak, args.soak_interval,
+                       runs_dir, command=['mre', *sys.argv[1:]])
+        return 0
+    executors = args.executors.split(',') if args.executors else None
+    if executors and any(e not in EXECUTORS for e in executors):
+        raise ParameterError('--executors', args.executors, f'a list of {EXECUTORS}')
+    both = not args.offline and not args.suite
+    run_bench(Path(args.out or 'out/bench.json'), args.repeats,
+              offline_part=args.offline or both, suite_part=args.suite or both,
+              quick=args.quick, suite_duration=args.suite_duration,
+              rates=_floats(args.rates, '--rates'), executors=executors, runs_dir=runs_dir,
+              command=['mre', *sys.argv[1:]])
     return 0
 
 
@@ -92,9 +124,35 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument('--quiet', action='store_true', help='no progress display')
     sim.add_argument('--out', default='out/simulate', help='output directory')
     sim.set_defaults(func=_simulate)
-    bench = sub.add_parser('bench', help='benchmarks: print a table, write JSON')
-    bench.add_argument('--repeats', type=int, default=5, help='repeats per figure (median)')
-    bench.add_argument('--out', default='out/bench.json', help='JSON output file')
+    bench = sub.add_parser(
+        'bench', help='benchmarks: print a table, write JSON',
+        description='Benchmarks that print numbers (never pass/fail) with the machine they '
+                    'ran on. No flag: offline and suite. See docs/benchmarks.md.')
+    bench.add_argument('--offline', action='store_true',
+                       help='the offline part (real-time factor, batch throughput)')
+    bench.add_argument('--suite', action='store_true',
+                       help='the node suite: mre run over rates x process layout x executor, '
+                            'with and without recording')
+    bench.add_argument('--soak', nargs='?', type=float, const=600.0, default=None,
+                       metavar='SECONDS', help='one long real-time run at 1 kHz with '
+                                               'recording (default 600 s); nothing else')
+    bench.add_argument('--soak-interval', type=float, default=5.0, metavar='SECONDS',
+                       help='soak: seconds between samples of memory, CPU and latency')
+    bench.add_argument('--quick', action='store_true',
+                       help='smoke configuration: 1 repeat, 2 s suite runs at 1000 Hz only')
+    bench.add_argument('--repeats', type=int, default=None,
+                       help='repeats per figure (median; default 5, --quick 1)')
+    bench.add_argument('--suite-duration', type=float, default=None, metavar='SECONDS',
+                       help='duration of each suite run (default 5, --quick 2)')
+    bench.add_argument('--rates', default=None, metavar='HZ,HZ,...',
+                       help='suite rates (default 500,1000,2000; --quick 1000)')
+    bench.add_argument('--executors', default=None, metavar='NAME,...',
+                       help='suite executors, MRE_EXECUTOR values (default events,single)')
+    bench.add_argument('--runs-dir', default=None, metavar='DIR',
+                       help="keep every run's output here (default: a temporary directory, "
+                            'removed)')
+    bench.add_argument('--out', default=None,
+                       help='JSON output file (default out/bench.json; --soak: out/soak.json)')
     bench.set_defaults(func=_bench)
     from mre_control.cli_bag import register as _rb
     _rb(sub)
