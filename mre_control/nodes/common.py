@@ -567,6 +567,41 @@ def _stopping(wait: float = 1.0, signalled: threading.Event | None = None) -> bo
     return True
 
 
+RT_PRIORITY_ENV = 'MRE_RT_PRIORITY'
+"""Environment variable: SCHED_FIFO priority (1-99) for the processes on the control
+path (plant, controller, driver, the single-process suite); unset or 0: normal
+scheduling. ``mre run --rt-priority N`` sets it for its children."""
+
+
+def apply_rt_priority(environ: Mapping[str, str] = os.environ) -> int:
+    """Put this process (and the threads it starts afterwards: call it before
+    ``rclpy.init`` so the DDS threads inherit it) under SCHED_FIFO at the priority
+    ``$MRE_RT_PRIORITY``; return the priority set, 0 if none was asked for.
+
+    Raises ValueError for a value outside 0..99. Without the privilege (CAP_SYS_NICE or
+    an RLIMIT_RTPRIO) it warns on stderr and leaves the process as it was: a run must
+    not fail because it could not get real-time priority."""
+    text = environ.get(RT_PRIORITY_ENV, '').strip()
+    if not text:
+        return 0
+    try:
+        prio = int(text)
+    except ValueError:
+        prio = -1
+    if not 0 <= prio <= 99:
+        raise ValueError(f'{RT_PRIORITY_ENV}={text!r} is invalid: must be an integer in '
+                         '0..99 (0: normal scheduling)')
+    if prio == 0:
+        return 0
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+    except (OSError, AttributeError) as exc:
+        print(f'warning: {RT_PRIORITY_ENV}={prio}: SCHED_FIFO refused ({exc}); running '
+              'with normal scheduling', file=sys.stderr)
+        return 0
+    return prio
+
+
 def _exit_anyway(code: int) -> None:
     """The clean-up took longer than EXIT_GRACE: say so (tests look for it), then exit."""
     try:
@@ -576,13 +611,16 @@ def _exit_anyway(code: int) -> None:
 
 
 def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None,
-              stop_hooks: bool = False) -> int:
+              stop_hooks: bool = False, control_path: bool = False) -> int:
     """``main()`` of the suite's executables: init, build the nodes, spin them on one
     executor, shut down cleanly; return the exit code.
 
     rclpy's signal handlers (installed by ``rclpy.init``) turn SIGINT and SIGTERM into a
     context shutdown, which ends the spin loop; KeyboardInterrupt is caught as well.
     A node that cannot start (an invalid parameter) exits with code 2 and the reason.
+
+    ``control_path``: the process is on the loop's critical path and takes the
+    real-time priority of ``$MRE_RT_PRIORITY`` (see :func:`apply_rt_priority`).
 
     ``stop_hooks``: a node's ``on_shutdown()`` must still publish (the driver's fail-safe
     current). rclpy's handlers shut the context down before any Python code runs, so
@@ -596,6 +634,12 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
         faulthandler.register(signal.SIGUSR1, all_threads=True)
     except (AttributeError, ValueError, RuntimeError):
         pass
+    if control_path:
+        try:
+            apply_rt_priority()
+        except ValueError as exc:
+            print(f'error: {exc}', file=sys.stderr)
+            return 2
     signalled: threading.Event | None = None
     if stop_hooks:
         import signal

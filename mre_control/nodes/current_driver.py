@@ -255,7 +255,7 @@ class CurrentDriverNode(Node):
 
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of the ``current_driver`` executable."""
-    return run_nodes([CurrentDriverNode], args, stop_hooks=True)
+    return run_nodes([CurrentDriverNode], args, stop_hooks=True, control_path=True)
 
 
 if __name__ == '__main__':

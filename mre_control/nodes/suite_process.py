@@ -16,7 +16,8 @@ from mre_control.suite import NODES, node_class
 
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point: ``python -m mre_control.nodes.suite_process --ros-args ...``."""
-    return run_nodes([node_class(entry) for entry in NODES], args, stop_hooks=True)
+    return run_nodes([node_class(entry) for entry in NODES], args, stop_hooks=True,
+                     control_path=True)
 
 
 if __name__ == '__main__':

@@ -212,7 +212,7 @@ class SwitchingControllerNode(Node):
 
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of the ``switching_controller`` executable."""
-    return run_nodes([SwitchingControllerNode], args)
+    return run_nodes([SwitchingControllerNode], args, control_path=True)
 
 
 if __name__ == '__main__':

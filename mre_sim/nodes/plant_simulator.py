@@ -354,7 +354,7 @@ class PlantSimulatorNode(Node):
 
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of the ``plant_simulator`` executable."""
-    return run_nodes([PlantSimulatorNode], args)
+    return run_nodes([PlantSimulatorNode], args, control_path=True)
 
 
 if __name__ == '__main__':

@@ -112,3 +112,37 @@ def test_mre_run_settings_become_node_overrides():
         build_overrides(_args(set=['no_such_gain=1']), base)
     with pytest.raises(ParameterError, match='substeps'):
         build_overrides(_args(set=['substeps=two']), base)
+
+
+def test_rt_priority_is_applied_or_refused_with_a_warning():
+    """MRE_RT_PRIORITY puts a control-path process under SCHED_FIFO where the privilege
+    allows it, and otherwise warns and runs normally; a bad value is an error."""
+    import os
+    import subprocess
+    import sys
+
+    from mre_control.nodes.common import apply_rt_priority
+    assert apply_rt_priority({}) == 0 and apply_rt_priority({'MRE_RT_PRIORITY': '0'}) == 0
+    for bad in ('abc', '100', '-1'):
+        with pytest.raises(ValueError, match='MRE_RT_PRIORITY'):
+            apply_rt_priority({'MRE_RT_PRIORITY': bad})
+    code = ('import os; from mre_control.nodes.common import apply_rt_priority; '
+            'p = apply_rt_priority(); print(p, os.sched_getscheduler(0) == os.SCHED_FIFO)')
+    done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          env={**os.environ, 'MRE_RT_PRIORITY': '5'}, timeout=60)
+    assert done.returncode == 0, done.stderr
+    prio, fifo = done.stdout.split()
+    if prio == '5':
+        assert fifo == 'True'
+    else:                              # no privilege: normal scheduling, and a warning
+        assert (prio, fifo) == ('0', 'False') and 'SCHED_FIFO refused' in done.stderr
+
+
+def test_a_node_refuses_a_bad_rt_priority():
+    import os
+    import subprocess
+    import sys
+    done = subprocess.run([sys.executable, '-m', 'mre_control.nodes.current_driver'],
+                          capture_output=True, text=True, timeout=60,
+                          env={**os.environ, 'MRE_RT_PRIORITY': 'high'})
+    assert done.returncode == 2 and 'MRE_RT_PRIORITY' in done.stderr, done.stderr
