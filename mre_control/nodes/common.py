@@ -569,11 +569,15 @@ def _stopping(wait: float = 1.0, signalled: threading.Event | None = None) -> bo
 
 RT_PRIORITY_ENV = 'MRE_RT_PRIORITY'
 """Environment variable: SCHED_FIFO priority (1-99) for the processes on the control
-path (plant, controller, driver, the single-process suite); unset or 0: normal
-scheduling. ``mre run --rt-priority N`` sets it for its children."""
+path (plant, controller, driver, the single-process suite); the suite's other processes
+(observer, recorder, bridge, the run monitor) take RT_SIDE_OFFSET less, so they still
+run before ordinary load and do not starve. Unset or 0: normal scheduling."""
+RT_SIDE_OFFSET = 10
+"""How much lower [priority levels] the processes off the control path run."""
 
 
-def apply_rt_priority(environ: Mapping[str, str] = os.environ) -> int:
+def apply_rt_priority(environ: Mapping[str, str] = os.environ,
+                      control_path: bool = True) -> int:
     """Put this process (and the threads it starts afterwards: call it before
     ``rclpy.init`` so the DDS threads inherit it) under SCHED_FIFO at the priority
     ``$MRE_RT_PRIORITY``; return the priority set, 0 if none was asked for.
@@ -593,6 +597,8 @@ def apply_rt_priority(environ: Mapping[str, str] = os.environ) -> int:
                          '0..99 (0: normal scheduling)')
     if prio == 0:
         return 0
+    if not control_path:
+        prio = max(prio - RT_SIDE_OFFSET, 1)
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
     except (OSError, AttributeError) as exc:
@@ -620,7 +626,8 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
     A node that cannot start (an invalid parameter) exits with code 2 and the reason.
 
     ``control_path``: the process is on the loop's critical path and takes the
-    real-time priority of ``$MRE_RT_PRIORITY`` (see :func:`apply_rt_priority`).
+    real-time priority of ``$MRE_RT_PRIORITY``; other processes take a lower one (see
+    :func:`apply_rt_priority`).
 
     ``stop_hooks``: a node's ``on_shutdown()`` must still publish (the driver's fail-safe
     current). rclpy's handlers shut the context down before any Python code runs, so
@@ -634,12 +641,11 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
         faulthandler.register(signal.SIGUSR1, all_threads=True)
     except (AttributeError, ValueError, RuntimeError):
         pass
-    if control_path:
-        try:
-            apply_rt_priority()
-        except ValueError as exc:
-            print(f'error: {exc}', file=sys.stderr)
-            return 2
+    try:
+        apply_rt_priority(control_path=control_path)
+    except ValueError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
     signalled: threading.Event | None = None
     if stop_hooks:
         import signal

@@ -146,3 +146,14 @@ def test_a_node_refuses_a_bad_rt_priority():
                           capture_output=True, text=True, timeout=60,
                           env={**os.environ, 'MRE_RT_PRIORITY': 'high'})
     assert done.returncode == 2 and 'MRE_RT_PRIORITY' in done.stderr, done.stderr
+
+
+def test_processes_off_the_control_path_take_a_lower_rt_priority():
+    import os
+    import subprocess
+    import sys
+    code = ('import os; from mre_control.nodes.common import apply_rt_priority; '
+            'print(apply_rt_priority(control_path=False))')
+    done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          env={**os.environ, 'MRE_RT_PRIORITY': '50'}, timeout=60)
+    assert done.stdout.split()[0] in ('40', '0'), done.stdout + done.stderr   # 0: no privilege
