@@ -34,6 +34,8 @@ RATES = (500.0, 1000.0, 2000.0)
 EXECUTORS = ('events', 'single')
 """``MRE_EXECUTOR`` values the nodes accept (mre_control.nodes.common.EXECUTORS)."""
 GOAL_RATE = 1000.0
+RT_PRIORITY = 50
+"""SCHED_FIFO priority of the matrix's real-time rows."""
 """The rate the goals of issue 5 are stated at [Hz]."""
 SAMPLE_PERIOD = 0.2
 """Seconds between psutil samples of a run's process tree."""
@@ -56,13 +58,16 @@ class SuiteConfig:
     single_process: bool = False
     executor: str = 'events'
     record: bool = True
+    rt_priority: int = 0
+    """``MRE_RT_PRIORITY`` of the run (SCHED_FIFO for the control path); 0: normal."""
 
     @property
     def key(self) -> str:
         """A readable, unique name: ``1000 Hz multi-process events``."""
         layout = 'single-process' if self.single_process else 'multi-process'
         return (f'{self.rate_hz:g} Hz {layout} {self.executor}'
-                f'{"" if self.record else " no-record"}')
+                f'{"" if self.record else " no-record"}'
+                f'{f" rt{self.rt_priority}" if self.rt_priority else ""}')
 
     @property
     def slug(self) -> str:
@@ -88,6 +93,9 @@ def matrix(rates: Sequence[float] = RATES, executors: Sequence[str] = EXECUTORS
                for ex in executors]
     if any(float(r) == GOAL_RATE for r in rates):
         configs += [SuiteConfig(GOAL_RATE, sp, 'events', record=False) for sp in (False, True)]
+        # real-time scheduling of the control path (MRE_RT_PRIORITY; needs the privilege)
+        configs += [SuiteConfig(GOAL_RATE, sp, 'events', rt_priority=RT_PRIORITY)
+                    for sp in (False, True)]
     return configs
 
 
@@ -97,11 +105,12 @@ def schedule(configs: Sequence[SuiteConfig], repeats: int) -> list[tuple[int, Su
     return [(r, c) for r in range(repeats) for c in configs]
 
 
-def suite_env(executor: str = 'events', base: Mapping[str, str] | None = None
-              ) -> dict[str, str]:
-    """Environment of a run: ``MRE_EXECUTOR``, localhost discovery, a private domain id
-    (kept if already set)."""
+def suite_env(executor: str = 'events', base: Mapping[str, str] | None = None,
+              rt_priority: int = 0) -> dict[str, str]:
+    """Environment of a run: ``MRE_EXECUTOR``, ``MRE_RT_PRIORITY``, localhost discovery,
+    a private domain id (kept if already set)."""
     env = dict(os.environ if base is None else base)
+    env['MRE_RT_PRIORITY'] = str(int(rt_priority))
     env.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 101))
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env['MRE_EXECUTOR'] = executor
@@ -517,7 +526,7 @@ def run_record(cfg: SuiteConfig, out: Path, duration: float, run: SampledRun
 def run_once(cfg: SuiteConfig, out: Path, duration: float,
              env: Mapping[str, str] | None = None) -> dict[str, Any]:
     """One ``mre run`` of ``cfg`` into ``out``, sampled from outside; its record."""
-    run = sampled_run(cfg.run_args(out, duration), suite_env(cfg.executor, env),
+    run = sampled_run(cfg.run_args(out, duration), suite_env(cfg.executor, env, cfg.rt_priority),
                       duration + RUN_TIMEOUT_EXTRA)
     return run_record(cfg, out, duration, run)
 
@@ -816,7 +825,7 @@ def run_soak(seconds: float = 600.0, interval: float = 5.0, rate_hz: float = GOA
     """One real-time run at ``rate_hz`` with recording for ``seconds``, sampled every
     ``interval`` s (RSS and CPU per process; the plant's latency from /diagnostics)."""
     cfg = SuiteConfig(rate_hz)
-    env = suite_env(cfg.executor, env)
+    env = suite_env(cfg.executor, env, cfg.rt_priority)
     for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE'):
         os.environ[key] = env[key]            # the listener must be on the run's domain
     tmp = None

@@ -53,7 +53,12 @@ def test_processes_are_named_by_their_command_line(cmdline, name):
 def test_matrix_covers_rates_layouts_executors_and_the_recorder():
     configs = bs.matrix()
     keys = [c.key for c in configs]
-    assert len(keys) == len(set(keys)) == 3 * 2 * 2 + 2
+    assert len(keys) == len(set(keys)) == 3 * 2 * 2 + 2 + 2
+    rt = [c for c in configs if c.rt_priority]
+    assert {(c.rate_hz, c.single_process, c.record) for c in rt} == {(1000.0, False, True),
+                                                                    (1000.0, True, True)}
+    assert bs.suite_env('events', {}, rt[0].rt_priority)['MRE_RT_PRIORITY'] == '50'
+    assert bs.suite_env('events', {})['MRE_RT_PRIORITY'] == '0'
     assert {c.rate_hz for c in configs} == {500.0, 1000.0, 2000.0}
     assert {c.executor for c in configs} == {'events', 'single'}
     no_record = [c for c in configs if not c.record]
