@@ -14,8 +14,10 @@ real time.
 
 Watchdog (real time only): a wall-clock timer (every ``watchdog_timeout``/2) checks
 that a valid force command has arrived within ``watchdog_timeout``; if not, it
-publishes ``failsafe_current`` (stamped with the current time: there is no sample) at
-every check until commands return, and /diagnostics goes WARN (``watchdog``: trips).
+publishes ``failsafe_current`` at every check until commands return, stamped with the
+newest state sample the driver has seen (the plant applies a current only for a sample
+it has published: one stamped with the driver's clock would be ahead of the plant's
+newest sample and refused as stale), and /diagnostics goes WARN (``watchdog``: trips).
 It is armed by the first valid force command, so a loop that has not started yet (the
 plant waiting for its subscribers, the passive strategy's initial current) is left
 alone. In lockstep it is off: the plant waits for each current by design, and its
@@ -94,6 +96,7 @@ class CurrentDriverNode(Node):
         self._out = JointState(name=list(COIL_NAMES))
         self.matcher = StampMatcher()
         self.last_current: float | None = None
+        self.newest_state: int | None = None     # stamp of the newest state sample [ns]
         self.guard: CurrentGuard | None = None    # made at the first sample (I_{-1})
         self._stopped = False
         self._origin_ns: int | None = None
@@ -144,7 +147,12 @@ class CurrentDriverNode(Node):
             self.get_logger().error(
                 f'watchdog: no force command for {guard.params.watchdog_timeout:g} s; '
                 f'commanding failsafe_current={guard.params.failsafe_current} A')
-        self._publish(t, current)
+        self._publish(self._failsafe_stamp(t), current)
+
+    def _failsafe_stamp(self, now: int) -> int:
+        """The stamp of a current that answers no force command: the newest state
+        sample seen (the plant applies currents for its own samples only), else now."""
+        return self.newest_state if self.newest_state is not None else now
 
     def on_shutdown(self) -> None:
         """Publish the fail-safe current once (called by run_nodes before the context
@@ -160,7 +168,7 @@ class CurrentDriverNode(Node):
         t = now_ns(self)
         current = (self.guard.failsafe(self._seconds(t)) if self.guard is not None
                    else self.settings.failsafe_current)
-        self._publish(t, current)
+        self._publish(self._failsafe_stamp(t), current)
         self.get_logger().info(f'stopping: commanded failsafe_current={current} A')
         try:
             from rclpy.duration import Duration
@@ -217,6 +225,8 @@ class CurrentDriverNode(Node):
         if got is None:
             return
         stamp, sample = got
+        if self.newest_state is None or stamp > self.newest_state:
+            self.newest_state = stamp
         if self.guard is None:      # I_{-1}: what the plant holds at the start
             self.guard = CurrentGuard(self.settings.guard, sample[5], self._now(stamp))
             self.last_current = self.guard.current

@@ -102,4 +102,4 @@ def test_single_process_suite_stops_on_the_failsafe_current(start_mre, tmp_path)
     assert len(values) > 100, err
     assert values[-1] == 0.25, values[-5:]
     assert any(v != 0.25 for v in values[:-1])       # it was controlling before
-    assert currents.stamps_ns[-1] > currents.stamps_ns[-2]     # stamped at the stop
+    assert currents.stamps_ns[-1] >= currents.stamps_ns[-2]    # the newest sample's stamp

@@ -83,10 +83,6 @@ def test_i_prefer_is_the_last_command_not_the_applied_current(ros, msgs, driver)
                                             first.effort[0])
 
 
-def _recent(stamp_ns: int) -> bool:
-    return abs(stamp_ns - time.time_ns()) < 2_000_000_000
-
-
 def test_watchdog_commands_the_failsafe_current_by_the_clock(ros, msgs):
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
@@ -104,7 +100,9 @@ def test_watchdog_commands_the_failsafe_current_by_the_clock(ros, msgs):
     ros.spin_for(0.1)
     fails = out[n:]
     assert len(fails) >= 2          # re-published at every check while tripped
-    assert all(m.effort[0] == 0.5 and _recent(stamp_to_ns(m.header.stamp)) for m in fails)
+    # stamped with the newest sample seen: the plant applies currents for its own
+    # samples only (a stamp of the driver's clock is ahead of them and was refused)
+    assert all(m.effort[0] == 0.5 and stamp_to_ns(m.header.stamp) == T0 for m in fails)
     assert node.tripped and node.guard.trips == 1
     assert node.stats.totals['watchdog_trips'] == 1
     node.diagnostics.publish()
@@ -197,7 +195,7 @@ def test_on_shutdown_publishes_the_failsafe_current_once(ros, msgs):
     assert ros.spin_until(lambda: len(out) >= 2, timeout=5.0)
     ros.spin_for(0.05)
     assert [m.effort[0] for m in out] == [4.0, 0.25]
-    assert _recent(stamp_to_ns(out[-1].header.stamp))
+    assert stamp_to_ns(out[-1].header.stamp) == T0       # the newest sample's stamp
 
 
 def _all_params(node):
@@ -263,3 +261,42 @@ def test_valid_set_takes_effect_at_the_next_step(ros, msgs, driver):
     nominal = PlantParams(c0b=20.0)
     assert msg.effort[0] == inverse_current(u, xs - xu, vs - vu, nominal, 2.0, first.effort[0])
     assert msg.effort[0] == 2.0
+
+
+def test_the_plant_applies_the_watchdogs_failsafe_current(ros):
+    """The real plant (real time) and driver in one graph; force commands answer the
+    plant's samples for a while, then stop: the plant applies the fail-safe current, and
+    refuses none of the watchdog's currents. (Stamped by the driver's clock, ahead of the
+    plant's newest sample, they were refused as stale until one happened to arrive after
+    the plant's next sample.)"""
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import JointState
+
+    from mre_control.nodes.common import TOPICS, command_qos, sensor_qos
+    from mre_control.nodes.current_driver import CurrentDriverNode
+    from mre_sim.nodes.plant_simulator import PlantSimulatorNode
+    driver = ros.add(CurrentDriverNode(context=ros.context, parameter_overrides=[
+        Parameter('watchdog_timeout', value=0.05), Parameter('failsafe_current', value=0.3)]))
+    plant = ros.add(PlantSimulatorNode(context=ros.context, parameter_overrides=[
+        Parameter('min_subscribers', value=2), Parameter('startup_settle', value=0.0)]))
+    force_pub = ros.helper.create_publisher(WrenchStamped, TOPICS['force'], command_qos())
+    answering = {'on': True, 'n': 0}
+
+    def answer(state: JointState) -> None:      # a controller that saturates the coil
+        if answering['on']:
+            force = WrenchStamped()
+            force.header.stamp = state.header.stamp
+            force.wrench.force.z = 1e6
+            force_pub.publish(force)
+            answering['n'] += 1
+
+    ros.helper.create_subscription(JointState, TOPICS['state'], answer, sensor_qos())
+    assert ros.spin_until(lambda: answering['n'] >= 200 and plant.current == 4.0, 20.0), \
+        (answering, plant.current)
+    answering['on'] = False                      # the controller dies
+    assert ros.spin_until(lambda: driver.tripped, 5.0)
+    assert ros.spin_until(lambda: plant.current == 0.3, 2.0), (plant.current, plant.counters)
+    ros.spin_for(0.2)
+    assert plant.current == 0.3 and driver.tripped
+    # every fail-safe current was taken at once: none refused as stale
+    assert plant.counters['stale'] == 0, plant.counters
