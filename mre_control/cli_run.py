@@ -8,6 +8,12 @@ written into node sections of ``OUT/params_overrides.yaml`` (a ``-p`` override i
 ``/**`` entry, which a node section of the params file would beat). A monitor node in
 this process collects every sample; at the end the run is written like `mre simulate`
 writes one (``timeseries.csv``, ``run.json``) and its metrics are printed.
+
+Reliability and isolation (docs/reliability.md): every run gets its own DDS domain id
+(``--domain-id``: ``$ROS_DOMAIN_ID`` if set, else a free id from :data:`AUTO_DOMAIN_IDS`
+held with a lock file for the run's lifetime) and localhost-only discovery; the child
+pids are kept in ``OUT/pids.json``; ``--respawn`` restarts a node that dies, with an
+exponential back-off, and lists each restart in run.json (``suite.restarts``).
 """
 from __future__ import annotations
 
@@ -24,6 +30,7 @@ from typing import Any, Sequence
 
 from mre_control.core.controller import STRATEGIES
 from mre_control.core.errors import ParameterError
+from mre_control.domain import DomainLease, resolve_domain
 from mre_control.simulation import SCENARIOS
 
 SINGLE_PROCESS_MODULE = 'mre_control.nodes.suite_process'
@@ -31,6 +38,15 @@ STOP_SIGNALS = ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 2.
 """How a run stops its processes: each signal, then that long [s] to exit."""
 TAIL_S = 0.5
 """Seconds the monitor keeps collecting after the plant ends (last messages in flight)."""
+TAIL_MAX_S, TAIL_QUIET_S = 5.0, 0.25
+"""... and longer while its queues still deliver (an overloaded monitor falls behind):
+until nothing new arrived for TAIL_QUIET_S, at most TAIL_MAX_S [s]."""
+RESPAWN_DELAY = 0.5
+"""Default delay before the first restart of a node [s]; it doubles with every restart."""
+RESPAWN_DELAY_MAX = 8.0
+"""Cap of the restart delay [s]."""
+RESPAWN_MAX = 5
+"""Default number of restarts per node and run."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -59,11 +75,50 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument('--foxglove', nargs='?', type=int, const=8765, default=None,
                    metavar='PORT', help='also serve the topics live to Foxglove on '
                                         'ws://127.0.0.1:PORT (default 8765; docs/live.md)')
+    p.add_argument('--rt-priority', type=_rt_priority, default=None, metavar='N',
+                   help='SCHED_FIFO priority 1..99 for the plant, controller and driver '
+                        '(the other processes, this one included, get N-10); needs '
+                        'CAP_SYS_NICE or root, else a warning and normal scheduling '
+                        '(default: $MRE_RT_PRIORITY, else off)')
     p.add_argument('--single-process', action='store_true',
                    help='all nodes in one process on one executor')
+    p.add_argument('--respawn', action='store_true',
+                   help='restart a node process that dies (not the plant: its exit ends '
+                        'the run), with an exponential back-off')
+    p.add_argument('--respawn-delay', type=_non_negative, default=RESPAWN_DELAY,
+                   metavar='SECONDS', help='delay before the first restart of a node; '
+                   f'doubles with each restart, at most {RESPAWN_DELAY_MAX:g} s '
+                   f'(default {RESPAWN_DELAY:g})')
+    p.add_argument('--respawn-max', type=_non_negative_int, default=RESPAWN_MAX, metavar='N',
+                   help=f'restarts per node; its next death counts as without --respawn '
+                        f'(default {RESPAWN_MAX})')
+    p.add_argument('--domain-id', default=None, metavar='N|auto',
+                   help='DDS domain of the run (default: $ROS_DOMAIN_ID if set, else auto: '
+                        'a free id in 1..101, held for the run)')
     p.add_argument('--out', default='out/run', help='output directory')
     p.add_argument('--quiet', action='store_true', help='no progress display')
     p.set_defaults(func=run_command)
+
+
+def _non_negative(text: str) -> float:
+    value = float(text)
+    if not (value >= 0.0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f'{text!r} is not a finite number >= 0')
+    return value
+
+
+def _rt_priority(text: str) -> int:
+    value = _non_negative_int(text)
+    if value > 99:
+        raise argparse.ArgumentTypeError(f'{text!r} is not a priority in 0..99')
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f'{text!r} is not an integer >= 0')
+    return value
 
 
 # --- settings -> params ---------------------------------------------------------------
@@ -164,16 +219,43 @@ def _parent_death_signal() -> None:  # pragma: no cover - runs in the child
 
 
 class Process:
-    """One child process of the run, its log file and how it ended."""
+    """One child process of the run, its log file and how it ended.
+
+    :meth:`restart` starts the same argv again (``--respawn``); each instance logs to
+    its own file: ``NAME.log``, then ``NAME.1.log``, ``NAME.2.log``, ...
+    """
 
     def __init__(self, name: str, argv: list[str], env: dict[str, str], log: Path):
         self.name = name
+        self.argv = argv
+        self.env = env
+        self.first_log = log
+        self.attempt = 0                     # restarts so far
+        self.pending: dict[str, Any] | None = None  # run.json entry of a pending restart
+        self.restart_at = 0.0                # and its monotonic time
+        self._start(log)
+
+    def _start(self, log: Path) -> None:
         self.log = log
         self._fh = open(log, 'wb')
-        self.proc = subprocess.Popen(argv, env=env, stdout=self._fh, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, start_new_session=True,
+        self.proc = subprocess.Popen(self.argv, env=self.env, stdout=self._fh,
+                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                     start_new_session=True,
                                      preexec_fn=_parent_death_signal)
         self.signalled: str | None = None
+
+    def log_of(self, attempt: int) -> Path:
+        """The log file of instance ``attempt`` (0: the first start)."""
+        base = self.first_log
+        return base if attempt == 0 else base.with_name(f'{base.stem}.{attempt}{base.suffix}')
+
+    def restart(self) -> None:
+        """Start the same argv again (the previous instance has exited)."""
+        self.proc.wait()
+        self._fh.close()
+        self.attempt += 1
+        self.pending = None
+        self._start(self.log_of(self.attempt))
 
     def poll(self) -> int | None:
         return self.proc.poll()
@@ -200,11 +282,29 @@ class Process:
             return ''
 
 
-def _env(out: Path) -> dict[str, str]:
-    """Private, quiet defaults for this run (kept if already set)."""
+def exit_text(rc: int) -> str:
+    """``code 1`` or ``code -9 (SIGKILL)``."""
+    if rc < 0:
+        try:
+            return f'code {rc} ({signal.Signals(-rc).name})'
+        except ValueError:
+            pass
+    return f'code {rc}'
+
+
+def respawn_delay(base: float, restarts: int) -> float:
+    """Delay [s] before restart number ``restarts + 1``: ``base * 2**restarts``, capped."""
+    return min(base * 2.0 ** restarts, RESPAWN_DELAY_MAX)
+
+
+# --- the DDS domain -------------------------------------------------------------------
+def _env(out: Path, domain_id: int) -> dict[str, str]:
+    """The children's environment: the run's domain; localhost-only discovery and a log
+    folder in OUT unless already set (this process's monitor reads them too)."""
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_LOG_DIR', str((out / 'ros_log').resolve()))
     env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(domain_id)
     env['PYTHONUNBUFFERED'] = '1'
     return env
 
@@ -220,22 +320,9 @@ def _record_hook():
 
 # --- the run --------------------------------------------------------------------------
 def run_command(args: argparse.Namespace) -> int:
-    """``mre run``: see the module doc. Exit 0 on a complete run, 1 if a node died,
-    130 when interrupted."""
-    import numpy as np
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.signals import SignalHandlerOptions
-
-    from mre_control.cli import write_run
-    from mre_control.core.metrics import run_metrics
-    from mre_control.nodes.common import make_executor
-    from mre_control.nodes.run_monitor import RunMonitorNode
-    from mre_control.progress import progress_printer
-    from mre_control.simulation import COLUMNS, SimResult, metrics_table
+    """``mre run``: see the module doc. Exit 0 on a complete run, 1 if a node died (or
+    the recorder: the run goes on without it), 130 when interrupted."""
     from mre_control.suite import (
-        CONTROLLER,
-        NODES,
         PLANT,
         config_from_params,
         default_params_file,
@@ -264,7 +351,36 @@ def run_command(args: argparse.Namespace) -> int:
     config_from_params(eff, duration=p['duration'] or 1.0)   # refuse bad settings early
     ov_path = out / 'params_overrides.yaml'
     write_params_file(ov_path, overrides)
-    env = _env(out)
+    lease = resolve_domain(args.domain_id, os.environ)
+    try:
+        return _run(args, lease, out, base_path, overrides, eff, extra, steps, rate)
+    finally:
+        lease.release()
+
+
+def _run(args: argparse.Namespace, lease: DomainLease, out: Path, base_path: Path,
+         overrides: dict[str, dict[str, Any]], eff: dict[str, dict[str, Any]],
+         extra: list[tuple[str, list[str]]], steps: int, rate: float) -> int:
+    """The run itself, on the domain of ``lease`` (see :func:`run_command`)."""
+    import numpy as np
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+
+    from mre_control.cli import write_run
+    from mre_control.core.metrics import run_metrics
+    from mre_control.nodes.common import RT_PRIORITY_ENV, apply_rt_priority, make_executor
+    from mre_control.nodes.run_monitor import RunMonitorNode
+    from mre_control.progress import progress_printer
+    from mre_control.simulation import COLUMNS, SimResult, metrics_table
+    from mre_control.suite import CONTROLLER, NODES, PLANT, config_from_params
+
+    p = eff[PLANT]
+    ov_path = out / 'params_overrides.yaml'
+    env = _env(out, lease.domain_id)
+    if args.rt_priority is not None:
+        env[RT_PRIORITY_ENV] = str(args.rt_priority)
+    apply_rt_priority(env, control_path=False)     # the monitor: off the control path
     logs = out / 'logs'
     logs.mkdir(exist_ok=True)
     ros_args = ['--ros-args', '--params-file', str(base_path), '--params-file', str(ov_path)]
@@ -273,6 +389,13 @@ def run_command(args: argparse.Namespace) -> int:
     span = f'{p["duration"]:g} s' if steps else 'until Ctrl-C'
     label = (f'run {p["scenario"]}/{strategy} {mode}'
              f'{" single-process" if args.single_process else ""} ({span})')
+    domain = lease.domain_id
+    print(f'mre run: ROS_DOMAIN_ID={domain} ({lease.source}), discovery '
+          f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}; from another shell: '
+          f'ROS_DOMAIN_ID={domain} ros2 param list', file=sys.stderr)
+    if lease.shared:
+        print(f'mre run: warning: another mre run uses domain {domain} too: the two runs '
+              'will see each other\'s topics', file=sys.stderr)
 
     stop = {'reason': None}
 
@@ -281,13 +404,22 @@ def run_command(args: argparse.Namespace) -> int:
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     ctx = Context()
-    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
     monitor = RunMonitorNode(rate, lockstep=bool(p['lockstep']), context=ctx)
     executor = make_executor(ctx)
     executor.add_node(monitor)
     procs: list[Process] = []
-    codes: dict[str, int] = {}
-    died: list[str] = []
+    codes: dict[str, int] = {}        # final exit code of each process
+    died: list[str] = []              # ended for good, not by design
+    restarts: list[dict[str, Any]] = []
+    pids_path = out / 'pids.json'
+
+    def write_pids() -> None:
+        """OUT/pids.json: name -> pid of the running instance (for tests and tools)."""
+        tmp = pids_path.with_name(pids_path.name + '.tmp')
+        tmp.write_text(json.dumps({pr.name: pr.proc.pid for pr in procs}, indent=2) + '\n')
+        os.replace(tmp, pids_path)
+
     wall0 = time.monotonic()
     try:
         if args.single_process:
@@ -297,12 +429,14 @@ def run_command(args: argparse.Namespace) -> int:
             for entry in NODES:
                 procs.append(Process(entry.name, [sys.executable, '-m', entry.module]
                                      + ros_args, env, logs / f'{entry.name}.log'))
+        loop_procs = list(procs)      # the loop; a recorder or bridge is not part of it
         for name, argv in extra:
             procs.append(Process(name, argv, env, logs / f'{name}.log'))
+        write_pids()
         main_proc = procs[0]          # the plant (or the whole suite) ends the run
         progress = progress_printer(label) if not args.quiet and steps else None
         ready_deadline = time.monotonic() + float(p['startup_timeout'])
-        finished = False
+        finished = fatal = False
         while stop['reason'] is None:
             # Messages arrive at several kHz: spin for a while between the (slower)
             # process checks, so the monitor costs little CPU per message.
@@ -314,28 +448,57 @@ def run_command(args: argparse.Namespace) -> int:
                 monitor.subscribe_state()
             if progress is not None and monitor.samples:
                 progress(min(monitor.samples, steps), steps)
+            now = time.monotonic()
             for proc in procs:
-                rc = proc.poll()
-                if rc is None or proc.name in codes:
+                if proc.name in codes:
                     continue
-                codes[proc.name] = rc
+                if proc.pending is not None:
+                    if now >= proc.restart_at:
+                        entry = proc.pending
+                        proc.restart()
+                        entry.update(started=True, pid=proc.proc.pid)
+                        write_pids()
+                    continue
+                rc = proc.poll()
+                if rc is None:
+                    continue
                 if proc is main_proc and rc == 0:
+                    codes[proc.name] = rc
                     finished = True
+                elif args.respawn and proc is not main_proc and proc.attempt < args.respawn_max:
+                    # The plant is never respawned: a new one would restart the car at
+                    # rest, the road and the duration: a second experiment spliced in.
+                    delay = respawn_delay(args.respawn_delay, proc.attempt)
+                    proc.restart_at = now + delay
+                    proc.pending = {'t_s': round(now - wall0, 3), 'node': proc.name,
+                                    'exit_code': rc, 'attempt': proc.attempt + 1,
+                                    'delay_s': delay, 'started': False,
+                                    'log': str(proc.log_of(proc.attempt + 1))}
+                    restarts.append(proc.pending)
+                    print(f'mre run: {proc.name} exited with {exit_text(rc)}; restart '
+                          f'{proc.attempt + 1}/{args.respawn_max} in {delay:g} s',
+                          file=sys.stderr)
                 else:
+                    codes[proc.name] = rc
                     died.append(proc.name)
-            if died:
+                    if proc in loop_procs:
+                        fatal = True
+                    else:             # the loop does not need it: report it, go on
+                        print(f'mre run: {proc.name} exited with {exit_text(rc)}; the run '
+                              'goes on without it (exit code 1 at the end)', file=sys.stderr)
+            if fatal:
                 stop['reason'] = 'died'
             elif finished:
                 stop['reason'] = 'finished'
         if stop['reason'] == 'finished':
-            t_end = time.monotonic() + TAIL_S
-            while time.monotonic() < t_end:
-                executor.spin_once(timeout_sec=0.05)
+            _drain(executor, monitor)
             if progress is not None:
                 progress(steps, steps)
     finally:
         for proc in procs:
-            if proc.name not in codes or proc.poll() is None:
+            if proc.pending is not None:      # died; the run ended before its restart
+                codes[proc.name] = proc.stop()
+            elif proc.name not in codes or proc.poll() is None:
                 rc = proc.stop()
                 codes[proc.name] = rc
                 if rc != 0 and proc.name not in died:
@@ -373,7 +536,12 @@ def run_command(args: argparse.Namespace) -> int:
     doc['suite'] = {
         'mode': mode, 'single_process': bool(args.single_process),
         'executor': os.environ.get('MRE_EXECUTOR', 'events'),
+        'domain_id': domain, 'domain_source': lease.source,
+        'discovery_range': env['ROS_AUTOMATIC_DISCOVERY_RANGE'],
         'end': stop['reason'], 'wall_time_s': wall, 'exit_codes': codes, 'died': died,
+        'respawn': {'enabled': bool(args.respawn), 'delay_s': args.respawn_delay,
+                    'max': args.respawn_max},
+        'restarts': restarts,
         'params_files': [str(base_path), str(ov_path)], 'overrides': overrides,
         'complete_samples': int(complete.sum()), **summary,
         'diagnostics': diagnostics,
@@ -381,10 +549,35 @@ def run_command(args: argparse.Namespace) -> int:
     (out / 'run.json').write_text(json.dumps(doc, indent=2, default=_json_default) + '\n')
     print(metrics_table({strategy: result}))
     print(_loop_line(summary, diagnostics, mode, n, steps))
+    if restarts:
+        print('restarts: ' + ', '.join(
+            f'{r["node"]} at {r["t_s"]:g} s ({exit_text(r["exit_code"])})' for r in restarts))
     print(f'results in {out}')
     if died:
         return 1
     return 130 if stop['reason'] == 'interrupted' else 0
+
+
+def _intake(monitor: Any) -> tuple[int, int]:
+    """What the monitor has received of the run's samples (not the currents: a tripped
+    watchdog keeps publishing them after the plant's end) and the plant's latest
+    /diagnostics (a new dict per message)."""
+    stores = (monitor.state, monitor.accel, monitor.truth, monitor.hysteresis,
+              monitor.force, monitor.cstate)
+    return sum(len(d) for d in stores), id(monitor.diagnostics.get('plant_simulator'))
+
+
+def _drain(executor: Any, monitor: Any) -> None:
+    """Collect the messages still in flight or queued after the plant has exited."""
+    now = time.monotonic()
+    t_min, t_max, last_change = now + TAIL_S, now + TAIL_MAX_S, now
+    seen = _intake(monitor)
+    while now < t_max and (now < t_min or now - last_change < TAIL_QUIET_S):
+        executor.spin_once(timeout_sec=0.05)
+        now = time.monotonic()
+        got = _intake(monitor)
+        if got != seen:
+            seen, last_change = got, now
 
 
 def _json_default(value: Any) -> Any:

@@ -208,11 +208,13 @@ class CurrentDriverNode(Node):
 
     def _level(self, values: dict[str, Any]) -> tuple[bytes, str]:
         from diagnostic_msgs.msg import DiagnosticStatus
-        if self.tripped:
-            return (DiagnosticStatus.WARN,
-                    'watchdog: no force command, failsafe_current '
-                    f'{self.settings.failsafe_current:g} A')
-        return self.inputs.level(values)
+        level, message = self.inputs.level(values)
+        if self.tripped:      # stale input first: the plant stopping trips it too
+            watchdog = ('watchdog: no force command, failsafe_current '
+                        f'{self.settings.failsafe_current:g} A')
+            stale = message.startswith('stale input')
+            return DiagnosticStatus.WARN, f'{message}; {watchdog}' if stale else watchdog
+        return level, message
 
     def _publish(self, stamp: int, current: float) -> None:
         set_stamp(self._out.header.stamp, stamp)

@@ -168,8 +168,9 @@ class PlantSimulatorNode(Node):
         if elapsed >= LINGER_MAX:
             return True
         now = Duration(nanoseconds=0)
-        return all(pub.wait_for_all_acked(now)
-                   for pub in (self.state_pub, self.accel_pub, self.truth_pub))
+        return all(pub.wait_for_all_acked(now)       # (the final counts too: mre run
+                   for pub in (self.state_pub, self.accel_pub, self.truth_pub,   # reports them)
+                               self.diagnostics.pub))
 
     def _check_startup(self) -> None:
         subs = self.state_pub.get_subscription_count()

@@ -155,10 +155,6 @@ def test_no_unsafe_current_is_ever_commanded_or_applied(overloaded, run_doc, bag
     assert 0.0 <= run_doc['suite']['applied_current_max'] <= i_max
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    'under overload the run monitor falls behind: mre run stops it TAIL_S (0.5 s) after '
-    'the plant exits, before it has drained its reader queues, so run.json can miss the '
-    "plant's final /diagnostics and the last samples (cli_run.py)"))
 def test_run_json_has_the_plants_final_counts(overloaded, run_doc):
     final = _final(overloaded[1])
     plant = run_doc['suite']['diagnostics']['plant_simulator']
