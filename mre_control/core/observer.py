@@ -10,7 +10,8 @@ Discretisation: Bouc–Wen is rate-independent, ``dz = A dx - beta |dx| z - gamm
 so the observer integrates it over the measured deflection increment of each sample
 period (an RK2 step in dx) rather than in time. When the deflection rate changes sign
 within the period, the path is split at the turning point of the cubic Hermite
-interpolant of (x, v) at both ends, so the reversal is not lost.
+interpolant of (x, v) at both ends, so the reversal is not lost. A piece too long for
+one stable RK2 step (fast strokes: see :data:`RK2_STEP_LIMIT`) is taken in substeps.
 
 The correction is ``theta = -c6 S`` (static, the form the Lyapunov argument (35) needs;
 default) or ``theta' = -c6 S`` (integral, as (31f) is printed).
@@ -20,6 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 from typing import NamedTuple
+
+import numpy as np
 
 from .absorber import hysteretic_stiffness
 from .backend import SCALAR, safe_denominator
@@ -84,9 +87,37 @@ def _bouc_wen_increment(a_eff, beta, gamma, dx, s):
     return a_eff * dx - beta * abs(dx) * s - gamma * dx * abs(s)
 
 
-def _rk2_in_deflection(a_eff, beta, gamma, dx, s):
+RK2_STEP_LIMIT = 1.0
+"""Largest ``(beta + |gamma|) |dx|`` of one RK2 step in the deflection [-]. The step is
+stable up to 2 (the linear decay rate of z per metre is beta + |gamma|); a larger
+increment is split into equal substeps. With Table 1 at 4 A this is 0.19 mm per period
+(0.19 m/s deflection rate at 1 kHz); below it the step is the single RK2 step."""
+MAX_SUBSTEPS = 256
+"""At most this many substeps per monotone piece (|dx| up to 49 mm per period)."""
+
+
+def _rk2(a_eff, beta, gamma, dx, s):
     mid = s + 0.5 * _bouc_wen_increment(a_eff, beta, gamma, dx, s)
     return s + _bouc_wen_increment(a_eff, beta, gamma, dx, mid)
+
+
+def _rk2_in_deflection(a_eff, beta, gamma, dx, s, xp=SCALAR):
+    """Integrate Bouc-Wen over the monotone increment dx [m] from s: one RK2 step, or
+    equal substeps where one would exceed :data:`RK2_STEP_LIMIT` (per run on arrays)."""
+    stiffness = (abs(beta) + abs(gamma)) * abs(dx)
+    if xp is SCALAR:
+        if not stiffness > RK2_STEP_LIMIT:         # (also NaN: the guard handles it)
+            return _rk2(a_eff, beta, gamma, dx, s)
+        n = min(math.ceil(stiffness / RK2_STEP_LIMIT), MAX_SUBSTEPS)
+        h = dx / n
+        for _ in range(n):
+            s = _rk2(a_eff, beta, gamma, h, s)
+        return s
+    n = np.clip(np.ceil(np.nan_to_num(stiffness) / RK2_STEP_LIMIT), 1, MAX_SUBSTEPS)
+    h = dx / n
+    for i in range(int(np.max(n))):
+        s = np.where(i < n, _rk2(a_eff, beta, gamma, h, s), s)
+    return s
 
 
 def turning_split(x0, v0, x1, v1, dt: float, xp=SCALAR):
@@ -140,7 +171,8 @@ def observer_step(st: ObserverState, x, v, s_new, current, dt: float, op: Observ
     else:
         a_eff, corr = a * kappa, dt * theta
     est = _rk2_in_deflection(a_eff, beta, gamma, d2,
-                             _rk2_in_deflection(a_eff, beta, gamma, d1, st.estimate)) + corr
+                             _rk2_in_deflection(a_eff, beta, gamma, d1, st.estimate, xp),
+                             xp) + corr
     phi_hat = kappa * est if op.form == 'z' else est
     return ObserverState(est, theta_state, x, v, s_new), phi_hat
 
@@ -148,9 +180,11 @@ def observer_step(st: ObserverState, x, v, s_new, current, dt: float, op: Observ
 class HysteresisObserver:
     """Stateful observer (what the hysteresis_observer node holds).
 
-    Divergence guard: a non-finite input is refused (estimate held, counted in
-    :attr:`rejected_inputs`); a non-finite estimate, or one beyond ten times the largest
-    hysteretic force the nominal model allows, resets the observer (:attr:`resets`).
+    Divergence guard: a non-finite input, or a current at which the nominal model's
+    (1 - alpha) k0 is not positive (never in [0, i_max]), is refused (estimate held,
+    counted in :attr:`rejected_inputs`); a non-finite estimate or correction state, or an
+    estimate beyond ten times the largest hysteretic force the nominal model allows,
+    resets the observer (:attr:`resets`).
     """
 
     def __init__(self, params: ObserverParams, nominal: PlantParams, dt: float):
@@ -161,8 +195,17 @@ class HysteresisObserver:
         self.phi_hat = self._initial_phi()
         self.resets = 0
         self.rejected_inputs = 0
-        bound = max(hysteretic_stiffness(i, nominal) * nominal.z_bound(i)
-                    for i in (0.0, nominal.i_max))
+
+    @property
+    def nominal(self) -> PlantParams:
+        """The nominal model; setting it also moves the divergence limit with it."""
+        return self._nominal
+
+    @nominal.setter
+    def nominal(self, value: PlantParams) -> None:
+        self._nominal = value
+        bound = max(hysteretic_stiffness(i, value) * value.z_bound(i)
+                    for i in (0.0, value.i_max))
         self.phi_limit = 10.0 * bound
 
     def _initial_phi(self) -> float:
@@ -178,12 +221,14 @@ class HysteresisObserver:
     def update(self, x: float, v: float, s: float, current: float) -> float:
         """Take the new sample's deflection x [m], rate v [m/s] and S [m/s], and the
         current [A] applied since the last sample; return Phi^ [N]."""
-        if not all(math.isfinite(a) for a in (x, v, s, current)):
+        if (not all(math.isfinite(a) for a in (x, v, s, current))
+                or not hysteretic_stiffness(current, self.nominal) > 0.0):
             self.rejected_inputs += 1
             return self.phi_hat
         state, phi_hat = observer_step(self.state, x, v, s, current, self.dt, self.params,
                                        self.nominal)
-        if math.isfinite(phi_hat) and abs(phi_hat) <= self.phi_limit:
+        if (math.isfinite(phi_hat) and abs(phi_hat) <= self.phi_limit
+                and math.isfinite(state.theta)):
             self.state, self.phi_hat = state, phi_hat
         else:
             self.resets += 1

@@ -33,7 +33,7 @@ class SampleGate:
 
     def __init__(self, length: int, max_future: float = 1.0):
         self.length = length
-        self.max_future_ns = int(max_future * 1e9)
+        self.max_future_ns = round(max_future * 1e9)
         self.last_ns: int | None = None
         self.rejected: Counter[str] = Counter()
         self.accepted = 0
@@ -107,13 +107,15 @@ class CurrentGuard:
 
     Times are in seconds on any monotonic clock the caller uses consistently. ``now`` is
     the time the guard starts at; without it, a slew-limited guard holds its initial
-    current on the first command (it cannot know how much time has passed).
+    current on the first command (it cannot know how much time has passed). A non-finite
+    initial ``current`` is taken as the fail-safe current, as a non-finite request is.
     """
 
     def __init__(self, params: CurrentGuardParams, current: float = 0.0,
                  now: float | None = None):
         self.params = params
-        self.current = min(max(current, 0.0), params.i_max)
+        self.current = (min(max(current, 0.0), params.i_max) if math.isfinite(current)
+                        else params.failsafe_current)
         self.last_valid_time: float | None = None
         self.last_time: float | None = now
         self.tripped = False

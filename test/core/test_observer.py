@@ -125,3 +125,16 @@ def test_observer_refuses_non_finite_input_and_resets_on_divergence():
     obs.state = obs.state._replace(estimate=1e6)        # a corrupted estimate
     obs.update(2e-4, 0.01, 0.01, 1.0)
     assert obs.resets == 1 and obs.phi_hat == 0.0
+
+
+def test_the_divergence_limit_follows_a_new_nominal_model():
+    """A live change of the nominal model (a node's parameter set) moves the limit the
+    divergence guard resets at; it was computed once, at construction."""
+    from dataclasses import replace
+
+    from mre_control.core.observer import HysteresisObserver, ObserverParams
+    from mre_control.core.params import PlantParams
+    obs = HysteresisObserver(ObserverParams(), PlantParams(), 1e-3)
+    before = obs.phi_limit
+    obs.nominal = replace(PlantParams(), k0a=PlantParams().k0a * 4.0)
+    assert obs.phi_limit > 3.0 * before

@@ -1,12 +1,12 @@
-"""Live view tests: an rclpy Context and executor per test (as test/nodes), a free TCP
-port for each WebSocket server, and a pump that spins the executor while a Foxglove
-client reads (one thread: the server runs on the SDK's own threads)."""
+"""Live view tests: an rclpy Context and executor per test (the ``Ros`` helper of
+test/conftest.py, as test/nodes), a free TCP port for each WebSocket server, and a pump
+that spins the executor while a Foxglove client reads (one thread: the server runs on the
+SDK's own threads)."""
 from __future__ import annotations
 
 import os
 import socket
-import time
-from typing import Any, Callable
+from typing import Any
 
 import pytest
 
@@ -23,60 +23,11 @@ def free_port():
     return _free_port
 
 
-class Ros:
-    """A private Context, its executor (the suite's) and the nodes added to it."""
-
-    def __init__(self) -> None:
-        import rclpy
-        from rclpy.context import Context
-
-        from mre_control.nodes.common import make_executor
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.executor = make_executor(self.context)
-        self.nodes: list[Any] = []
-
-    def add(self, node: Any) -> Any:
-        self.executor.add_node(node)
-        self.nodes.append(node)
-        return node
-
-    def node(self, name: str) -> Any:
-        import rclpy
-        return self.add(rclpy.create_node(name, context=self.context))
-
-    def spin_until(self, predicate: Callable[[], bool], timeout: float = 10.0,
-                   also: Callable[[], None] | None = None) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            self.executor.spin_once(timeout_sec=0.005)
-            if also is not None:
-                also()
-        return bool(predicate())
-
-    def spin_for(self, seconds: float, also: Callable[[], None] | None = None) -> None:
-        self.spin_until(lambda: False, seconds, also)
-
-    def close(self) -> None:
-        import rclpy
-        for node in self.nodes:
-            self.executor.remove_node(node)
-        self.executor.shutdown()
-        for node in self.nodes:
-            node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-
-
 @pytest.fixture
-def ros(ros_env):
-    pytest.importorskip('rclpy')
-    r = Ros()
-    try:
-        yield r
-    finally:
-        r.close()
+def ros(ros_env, make_ros):
+    """The test's :class:`Ros` (test/conftest.py), closed at teardown; its short spin
+    period lets ``spin_for(..., also=pump)`` pump a WebSocket client often."""
+    return make_ros(spin_period=0.005)
 
 
 @pytest.fixture

@@ -1,0 +1,109 @@
+"""Fixtures shared by the test directories.
+
+``make_ros`` builds :class:`Ros` helpers for the in-process ROS tests (test/nodes,
+test/live): each owns a private rclpy Context and the suite's executor, and is closed at
+the test's teardown. The directories' ``ros`` fixtures are built on it. This lives in a
+conftest because test modules are not importable across directories under
+``--import-mode=importlib``. Nothing here imports rclpy until a test asks for it, so the
+core tests stay free of it.
+"""
+from __future__ import annotations
+
+import time
+from typing import Any, Callable, Iterator
+
+import pytest
+
+
+class Ros:
+    """A private Context, its executor (the suite's) and the nodes added to it.
+
+    Parameters
+    ----------
+    spin_period : float
+        Longest wait of one ``spin_once`` when there is no work [s]: how often
+        :meth:`spin_until` checks its predicate and calls ``also`` on an idle graph.
+    """
+
+    def __init__(self, spin_period: float = 0.01) -> None:
+        import rclpy
+        from rclpy.context import Context
+
+        from mre_control.nodes.common import make_executor
+        self.spin_period = spin_period
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.executor = make_executor(self.context)
+        self.nodes: list[Any] = []
+
+    def add(self, node: Any) -> Any:
+        """Add ``node`` to the executor; it is destroyed at :meth:`close`."""
+        self.executor.add_node(node)
+        self.nodes.append(node)
+        return node
+
+    def node(self, name: str) -> Any:
+        """A plain helper node (publishers/subscribers of the test)."""
+        import rclpy
+        return self.add(rclpy.create_node(name, context=self.context))
+
+    @property
+    def helper(self) -> Any:
+        """The test's own node, created on first use."""
+        if not hasattr(self, '_helper'):
+            self._helper = self.node('test_helper')
+        return self._helper
+
+    def collect(self, msg_type: Any, topic: str, qos: Any) -> list:
+        """Subscribe; return the list the messages are appended to."""
+        got: list = []
+        self.helper.create_subscription(msg_type, topic, got.append, qos)
+        return got
+
+    def publisher(self, msg_type: Any, topic: str, qos: Any, matched: int = 1) -> Any:
+        """A publisher, once ``matched`` subscriptions have matched it."""
+        pub = self.helper.create_publisher(msg_type, topic, qos)
+        assert self.spin_until(lambda: pub.get_subscription_count() >= matched), topic
+        return pub
+
+    def spin_until(self, predicate: Callable[[], bool], timeout: float = 10.0,
+                   also: Callable[[], None] | None = None) -> bool:
+        """Spin until ``predicate()`` holds or ``timeout`` [s] passes; return whether it
+        holds. ``also`` is called after every ``spin_once`` (e.g. to pump a client)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            self.executor.spin_once(timeout_sec=self.spin_period)
+            if also is not None:
+                also()
+        return bool(predicate())
+
+    def spin_for(self, seconds: float, also: Callable[[], None] | None = None) -> None:
+        """Spin for ``seconds`` [s], calling ``also`` after every ``spin_once``."""
+        self.spin_until(lambda: False, seconds, also)
+
+    def close(self) -> None:
+        import rclpy
+        for node in self.nodes:          # leave the executor first (see common.run_nodes)
+            self.executor.remove_node(node)
+        self.executor.shutdown()
+        for node in self.nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def make_ros() -> Iterator[Callable[..., Ros]]:
+    """``make_ros(spin_period=0.01)`` returns a new :class:`Ros` (skips without rclpy);
+    every one made is closed at teardown, the last first."""
+    made: list[Ros] = []
+
+    def make(spin_period: float = 0.01) -> Ros:
+        pytest.importorskip('rclpy')
+        made.append(Ros(spin_period))
+        return made[-1]
+
+    yield make
+    while made:
+        made.pop().close()
