@@ -32,10 +32,9 @@ $(STAMP): requirements.txt requirements-dev.txt setup.py setup.cfg package.xml
 
 # The main job: the node suite in real time on the bump, recorded to a bag; then the
 # report (metrics and figures) read back from that bag.
+# (mre run takes a free DDS domain of its own unless ROS_DOMAIN_ID is set.)
 demo: $(STAMP)
-	@domain=$${ROS_DOMAIN_ID:-$$((100 + $$$$ % 101))}; \
-	ROS_DOMAIN_ID="$$domain" $(VENV)/bin/mre run --scenario bump --strategy proposed \
-		--duration 5 --out out/demo
+	$(VENV)/bin/mre run --scenario bump --strategy proposed --duration 5 --out out/demo
 	$(VENV)/bin/mre report out/demo/bag --out out/demo/report
 
 # Tests get a private ROS log dir (kept only on failure), a private DDS domain
@@ -51,6 +50,7 @@ test: $(STAMP)
 	if [ $$rc -eq 0 ]; then rm -rf "$$logdir"; else echo "ROS logs kept in $$logdir"; fi; \
 	exit $$rc
 
+# offline figures and the node suite's matrix (about 15 min); see docs/benchmarks.md
 bench: $(STAMP)
 	$(VENV)/bin/mre bench
 

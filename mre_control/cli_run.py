@@ -77,7 +77,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                         'ws://127.0.0.1:PORT (default 8765; docs/live.md)')
     p.add_argument('--rt-priority', type=_rt_priority, default=None, metavar='N',
                    help='SCHED_FIFO priority 1..99 for the plant, controller and driver '
-                        '(the other processes, this one included, get N-10); needs '
+                        '(the other processes, this one included, get nice -10); needs '
                         'CAP_SYS_NICE or root, else a warning and normal scheduling '
                         '(default: $MRE_RT_PRIORITY, else off)')
     p.add_argument('--single-process', action='store_true',

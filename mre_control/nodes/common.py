@@ -569,18 +569,22 @@ def _stopping(wait: float = 1.0, signalled: threading.Event | None = None) -> bo
 
 RT_PRIORITY_ENV = 'MRE_RT_PRIORITY'
 """Environment variable: SCHED_FIFO priority (1-99) for the processes on the control
-path (plant, controller, driver, the single-process suite); the suite's other processes
-(observer, recorder, bridge, the run monitor) take RT_SIDE_OFFSET less, so they still
-run before ordinary load and do not starve. Unset or 0: normal scheduling."""
-RT_SIDE_OFFSET = 10
-"""How much lower [priority levels] the processes off the control path run."""
+path (plant, controller, driver, the single-process suite). The suite's other processes
+(observer, recorder, bridge, the run monitor) stay under the normal scheduler at nice
+SIDE_NICE, so they still beat ordinary load but never preempt the loop. Unset or 0:
+normal scheduling for all."""
+SIDE_NICE = -10
+"""Nice value of the processes off the control path when MRE_RT_PRIORITY is set. (Under
+SCHED_FIFO at a lower priority, the run monitor received only 10-20 % of the state
+samples; at nice -10, 35-70 %: see docs/benchmarks.md.)"""
 
 
 def apply_rt_priority(environ: Mapping[str, str] = os.environ,
                       control_path: bool = True) -> int:
     """Put this process (and the threads it starts afterwards: call it before
     ``rclpy.init`` so the DDS threads inherit it) under SCHED_FIFO at the priority
-    ``$MRE_RT_PRIORITY``; return the priority set, 0 if none was asked for.
+    ``$MRE_RT_PRIORITY`` (``control_path``), or at nice :data:`SIDE_NICE` (otherwise);
+    return the priority set (the nice value off the control path), 0 if none.
 
     Raises ValueError for a value outside 0..99. Without the privilege (CAP_SYS_NICE or
     an RLIMIT_RTPRIO) it warns on stderr and leaves the process as it was: a run must
@@ -597,12 +601,14 @@ def apply_rt_priority(environ: Mapping[str, str] = os.environ,
                          '0..99 (0: normal scheduling)')
     if prio == 0:
         return 0
-    if not control_path:
-        prio = max(prio - RT_SIDE_OFFSET, 1)
     try:
+        if not control_path:
+            os.setpriority(os.PRIO_PROCESS, 0, SIDE_NICE)
+            return SIDE_NICE
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
     except (OSError, AttributeError) as exc:
-        print(f'warning: {RT_PRIORITY_ENV}={prio}: SCHED_FIFO refused ({exc}); running '
+        what = 'SCHED_FIFO' if control_path else f'nice {SIDE_NICE}'
+        print(f'warning: {RT_PRIORITY_ENV}={prio}: {what} refused ({exc}); running '
               'with normal scheduling', file=sys.stderr)
         return 0
     return prio

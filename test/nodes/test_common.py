@@ -148,7 +148,7 @@ def test_a_node_refuses_a_bad_rt_priority():
     assert done.returncode == 2 and 'MRE_RT_PRIORITY' in done.stderr, done.stderr
 
 
-def test_processes_off_the_control_path_take_a_lower_rt_priority():
+def test_processes_off_the_control_path_take_a_higher_nice_priority():
     import os
     import subprocess
     import sys
@@ -156,4 +156,4 @@ def test_processes_off_the_control_path_take_a_lower_rt_priority():
             'print(apply_rt_priority(control_path=False))')
     done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                           env={**os.environ, 'MRE_RT_PRIORITY': '50'}, timeout=60)
-    assert done.stdout.split()[0] in ('40', '0'), done.stdout + done.stderr   # 0: no privilege
+    assert done.stdout.split()[0] in ('-10', '0'), done.stdout + done.stderr  # 0: no privilege
