@@ -233,7 +233,8 @@ def test_an_applied_current_round_trips(case):
     a2 = p.alpha_b * p.k0b * x
     a1 = (p.alpha_a * p.k0b + p.alpha_b * p.k0a) * x + p.c0b * v
     slope = abs(2.0 * a2 * i0 + a1)
-    assume(slope * p.i_max >= 1e-3 * scale)   # near the vertex I is ill-conditioned
+    # near the vertex I is ill-conditioned (and a denormal rate underflows 1e-3 * scale)
+    assume(slope > 0.0 and slope * p.i_max >= 1e-3 * scale)
     assert abs(current - i0) <= 4.0 * force_tol(x, v, p, p.i_max) / slope + 1e-12 * p.i_max
 
 
@@ -577,8 +578,8 @@ def test_without_motion_only_the_correction_moves_the_estimate(op, p, est, x, s_
     after, phi = observer_step(before, x, 0.0, s_new, current, dt, op, p)
     applied = -op.c6 * s_prev if op.correction == 'static' else theta
     phi_before = kappa * est if op.form == 'z' else est
-    np.testing.assert_allclose(phi - phi_before, applied * dt, rtol=1e-9,
-                               atol=1e-15 * abs(phi_before))
+    np.testing.assert_allclose(phi - phi_before, applied * dt, rtol=1e-9,   # (denormals:)
+                               atol=1e-15 * abs(phi_before) + 1e-300)
     want_theta = theta if op.correction == 'static' else theta - op.c6 * s_prev * dt
     assert after.theta == pytest.approx(want_theta, rel=1e-15, abs=0.0)
     assert (after.x_prev, after.v_prev, after.s_prev) == (x, 0.0, s_new)

@@ -30,7 +30,15 @@ def test_executables_answer_and_stop_on_signals(ros_env, ros_client):
         assert ros_client.spin_until(
             lambda: all(c.services_are_ready() for c in clients.values()), 30.0), \
             {n: c.services_are_ready() for n, c in clients.items()}
-        got = ros_client.call(clients['switching_controller'].get_parameters(['strategy']))
+        # services_are_ready() sees the server's request reader; its response writer may
+        # match our reader later on a loaded machine, and a response sent before that is
+        # lost (it timed out once in CI): ask again, as ros2 param would be re-run.
+        futures = []
+        for _ in range(3):
+            futures.append(clients['switching_controller'].get_parameters(['strategy']))
+            if ros_client.spin_until(lambda: any(f.done() for f in futures), 10.0):
+                break
+        got = next(f for f in futures if f.done()).result()
         assert got.values[0].string_value == 'proposed'
         for i, name in enumerate(EXECUTABLES):
             procs[name].send_signal(signal.SIGTERM if i % 2 == 0 else signal.SIGINT)
