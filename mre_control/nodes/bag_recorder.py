@@ -9,11 +9,13 @@ metadata.yaml and the MCAP channel metadata. New topics are discovered every
 appear (``subscribe_early``), so a run's first samples are not lost to discovery.
 
 Drops: ``received`` counts callbacks, ``stored`` messages written; a write error counts
-as ``dropped``; DDS-level loss reported by the middleware (message-lost events) counts as
-``lost``; on the suite's fixed-rate topics (``gap_topics``) a gap in the header stamps
-counts as ``missing`` samples, which also catches what a full subscription queue
-overwrote (no middleware event reports that). All of them, per topic, go to
-/diagnostics at about 1 Hz.
+as ``dropped``; on the suite's fixed-rate topics (``gap_topics``) a gap in the header
+stamps counts as ``missing`` samples, which also catches what a full subscription queue
+overwrote. All of them, per topic, go to /diagnostics at about 1 Hz. ``lost`` (DDS
+message-lost events) stays 0: with those events registered, a starved recorder (the
+loop under ``--rt-priority``) hung in the EventsExecutor's ``take_data`` of the event
+handler (py-spy), ignored SIGINT and SIGTERM and was killed after 10 s, in 1 of 3 runs
+(``mre bench --suite``: 3 of 3); without them, 0 of 6.
 
 Crash safety: closed chunks reach the OS at once and a chunk is closed at least every
 ``flush_interval`` seconds, so SIGKILL loses at most that much. Started again on the same
@@ -31,7 +33,6 @@ from typing import Any, Callable
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -293,15 +294,8 @@ class BagRecorder(Node):
                 return
             topic.stored += 1
 
-        def on_lost(status: Any, topic: _Topic = topic) -> None:
-            topic.lost = int(status.total_count)
-
-        try:
-            events = SubscriptionEventCallbacks(message_lost=on_lost)
-            topic.sub = self.create_subscription(cls, name, on_message, qos, raw=True,
-                                                 event_callbacks=events)
-        except Exception:  # noqa: BLE001 - message-lost events are optional
-            topic.sub = self.create_subscription(cls, name, on_message, qos, raw=True)
+        # (no message-lost event callbacks: see the module doc)
+        topic.sub = self.create_subscription(cls, name, on_message, qos, raw=True)
         self.topics[name] = topic
         self.get_logger().info(
             f'recording {name} [{topic.type}] '
