@@ -24,6 +24,7 @@ new split file. SIGINT/SIGTERM close the bag cleanly.
 """
 from __future__ import annotations
 
+from collections import Counter
 from datetime import datetime
 import importlib
 import re
@@ -93,7 +94,10 @@ class _Topic:
         self.track_gaps = False
         self.last_stamp = -1
         self.min_delta = 0
-        self.gaps: list[int] = []       # stamp steps longer than 1.5 the shortest seen
+        # stamp steps longer than 1.5 the shortest seen, by length [ns] -> how often: the
+        # suite's stamps lie on a grid, so this stays a few entries (a list of every gap
+        # grew 0.5 MB/min in a 10-minute soak with many missed periods)
+        self.gaps: Counter[int] = Counter()
         self.reordered = 0
 
     def note_stamp(self, data: bytes) -> None:
@@ -110,7 +114,7 @@ class _Topic:
                 if not self.min_delta or delta < self.min_delta:
                     self.min_delta = delta
                 if 2 * delta > 3 * self.min_delta:
-                    self.gaps.append(delta)
+                    self.gaps[delta] += 1
         if delta > 0 or self.last_stamp < 0:
             self.last_stamp = stamp
 
@@ -119,7 +123,7 @@ class _Topic:
         """Samples missing from a fixed-rate stamped stream (stamp gaps)."""
         if not self.min_delta:
             return 0
-        return sum(max(0, round(d / self.min_delta) - 1) for d in self.gaps
+        return sum(n * max(0, round(d / self.min_delta) - 1) for d, n in self.gaps.items()
                    if 2 * d > 3 * self.min_delta)
 
 

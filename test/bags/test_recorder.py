@@ -233,3 +233,24 @@ def test_stamp_gaps_count_as_missing(ros_context, executor, helpers, tmp_path):
     rec.close()
     rec.destroy_node()
     talker.destroy_node()
+
+
+def test_stamp_gap_bookkeeping_stays_small_over_a_long_run():
+    """100000 gaps on the suite's stamp grid (a long, overloaded run) are counted
+    exactly, in a handful of entries: the recorder's memory does not grow with them."""
+    import struct
+
+    from mre_control.nodes.bag_recorder import _Topic
+
+    topic = _Topic('/mre/state', 'sensor_msgs/msg/JointState')
+    dt = 1_000_000
+    k, skipped = 0, 0
+    for i in range(200_000):
+        # alternately 1 period and a gap of 2-4 (after two periods: the grid is known)
+        step = 1 + (i % 2) * (1 + i % 3) * (i > 2)
+        skipped += step - 1
+        k += step
+        sec, nsec = divmod(k * dt, 1_000_000_000)
+        topic.note_stamp(b'\x00\x01\x00\x00' + struct.pack('<iI', sec, nsec))
+    assert topic.missing == skipped
+    assert len(topic.gaps) <= 3
