@@ -25,12 +25,22 @@ def record_hook(bag: Path | None, out: Path, params_files: Sequence[Path] = ()
                 ) -> list[tuple[str, list[str]]]:
     """The recorder process ``mre run`` starts with the suite: ``[(name, argv)]``.
 
-    It records the suite's topics into ``bag`` (default ``<out>/bag``; an existing bag
-    is continued in a new file), subscribed before their publishers appear so the run's
-    first sample is in the bag; ``custom_data`` names the params files of the run.
+    It records the suite's topics into ``bag``, subscribed before their publishers
+    appear so the run's first sample is in the bag; ``custom_data`` names the params
+    files of the run. The default, ``<out>/bag``, belongs to the run like the rest of
+    ``<out>`` (timeseries.csv, run.json): a bag left there by an earlier run is replaced,
+    so a report of ``<out>/bag`` is this run's (a re-run of ``make demo`` reported two
+    runs merged). A bag given with ``--bag`` is never deleted: an existing one is
+    continued in a new file.
     """
+    import shutil
+
     from . import suite
-    bag = Path(bag) if bag is not None else Path(out) / 'bag'
+    if bag is None:
+        bag = Path(out) / 'bag'
+        if bag.is_dir() and ((bag / 'metadata.yaml').exists() or any(bag.glob('*.mcap'))):
+            shutil.rmtree(bag)
+    bag = Path(bag)
     topics = ','.join(suite.TOPICS)
     custom = ['mre.generator=mre run',
               f'mre.params_files={os.pathsep.join(str(p) for p in params_files)}',

@@ -254,3 +254,22 @@ def test_stamp_gap_bookkeeping_stays_small_over_a_long_run():
         topic.note_stamp(b'\x00\x01\x00\x00' + struct.pack('<iI', sec, nsec))
     assert topic.missing == skipped
     assert len(topic.gaps) <= 3
+
+
+def test_a_rerun_replaces_the_default_bag_but_never_a_given_one(tmp_path):
+    """`mre run --out OUT` twice: OUT/bag is this run's alone (a report of it merged two
+    runs before); a bag given with --bag is continued, never deleted."""
+    from mre_control.bag import record_hook
+    out = tmp_path / 'out'
+    old = out / 'bag'
+    old.mkdir(parents=True)
+    (old / 'metadata.yaml').write_text('rosbag2_bagfile_information: {}\n')
+    (old / 'bag_0.mcap').write_bytes(b'old run')
+    [(name, argv)] = record_hook(None, out)
+    assert name == 'bag_recorder' and f'bag_path:={old}' in argv
+    assert not old.exists()
+    given = tmp_path / 'mine'
+    given.mkdir()
+    (given / 'bag_0.mcap').write_bytes(b'keep me')
+    record_hook(given, out)
+    assert (given / 'bag_0.mcap').read_bytes() == b'keep me'
