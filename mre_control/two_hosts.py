@@ -431,25 +431,18 @@ def run_pingpong(runner: Runner, where: str, index: int) -> dict[str, Any]:
 
 # --- the whole measurement ---------------------------------------------------------------
 def machine_info() -> dict[str, Any]:
-    model = ''
-    try:
-        for line in Path('/proc/cpuinfo').read_text().splitlines():
-            if line.startswith('model name'):
-                model = line.split(':', 1)[1].strip()
-                break
-    except OSError:
-        pass
+    """:func:`mre_control.bench.machine_info` plus what matters across hosts."""
     from importlib import metadata
+
+    from mre_control.bench import machine_info as base_info
     versions = {}
-    for dist in ('ros-jazzy-rclpy', 'ros-fastrtps', 'ros-rmw-fastrtps-cpp'):
+    for dist in ('ros-fastrtps', 'ros-rmw-fastrtps-cpp'):
         try:
             versions[dist] = metadata.version(dist)
         except metadata.PackageNotFoundError:
             pass
-    return {'cpu': model or platform.processor(), 'cores': os.cpu_count(),
-            'kernel': platform.release(), 'python': platform.python_version(),
-            'platform': platform.platform(), 'hostname': platform.node(),
-            'date': time.strftime('%Y-%m-%d %H:%M:%S %z'), 'load_avg': list(os.getloadavg()),
+    return {**base_info(), 'kernel': platform.release(), 'hostname': platform.node(),
+            'load_avg': list(os.getloadavg()),
             'executor': os.environ.get('MRE_EXECUTOR', 'events'), **versions}
 
 
