@@ -174,22 +174,24 @@ class InputGuard:
     ``log_period`` [s], and keep it out of the node's state; plus the age of the last
     valid sample (stale input).
 
-    ``max_lead_ns`` > 0 rejects stamps that far ahead of ``clock()`` [ns] (real time
-    only; lockstep stamps are simulated time).
+    Settings come from the node's parameter values: ``stale_timeout`` [s], and
+    ``max_stamp_lead`` [s] > 0 rejects stamps that far ahead of the node clock (real time
+    only: with ``lockstep`` the stamps are simulated time and are not checked).
     """
 
-    def __init__(self, node: Node, stats: 'LoopStats', stale_timeout: float,
-                 max_lead: float, log_period: float = 1.0):
+    def __init__(self, node: Node, stats: 'LoopStats', values: Mapping[str, Any],
+                 log_period: float = 1.0):
         self.node = node
         self.stats = stats
-        self.stale_timeout = stale_timeout
-        self.max_lead_ns = int(max_lead * 1e9)
         self.log_period = log_period
         self.last_valid: float | None = None     # monotonic time of the last valid sample
+        self.configure(values)
 
-    def configure(self, stale_timeout: float, max_lead: float) -> None:
-        self.stale_timeout = stale_timeout
-        self.max_lead_ns = int(max_lead * 1e9)
+    def configure(self, values: Mapping[str, Any]) -> None:
+        """Take the (validated) parameter values of the node: at start and on a set."""
+        self.stale_timeout = float(values['stale_timeout'])
+        lead = 0.0 if values['lockstep'] else float(values['max_stamp_lead'])
+        self.max_lead_ns = int(lead * 1e9)
 
     def reject(self, topic: str, reason: str, detail: str = '') -> None:
         self.stats.count('rejected')

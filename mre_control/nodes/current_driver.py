@@ -101,8 +101,7 @@ class CurrentDriverNode(Node):
         self._stopped = False
         self._origin_ns: int | None = None
         self.stats = LoopStats(self.dt_ns, latency=not v['lockstep'])
-        self.inputs = InputGuard(self, self.stats, v['stale_timeout'],
-                                 0.0 if v['lockstep'] else v['max_stamp_lead'])
+        self.inputs = InputGuard(self, self.stats, v)
         self.diagnostics = Diagnostics(self, self.stats, level=self._level, extra=self._extra)
         self.state_sub = self.force_sub = None
         self._gate = WhenMatched(self, [self.pub], self._subscribe)
@@ -192,8 +191,7 @@ class CurrentDriverNode(Node):
         rearm = settings.guard.watchdog_timeout != self.settings.guard.watchdog_timeout
         self.values = cand
         self.settings = settings
-        self.inputs.configure(cand['stale_timeout'],
-                              0.0 if cand['lockstep'] else cand['max_stamp_lead'])
+        self.inputs.configure(cand)
         if self.guard is not None:
             self.guard.params = settings.guard
         if rearm:

@@ -68,8 +68,7 @@ class HysteresisObserverNode(Node):
         self._out = WrenchStamped()
         self._out.header.frame_id = 'mre_absorber'
         self.stats = LoopStats(self.dt_ns, latency=not v['lockstep'])
-        self.inputs = InputGuard(self, self.stats, v['stale_timeout'],
-                                 0.0 if v['lockstep'] else v['max_stamp_lead'])
+        self.inputs = InputGuard(self, self.stats, v)
         self.diagnostics = Diagnostics(self, self.stats, level=self.inputs.level,
                                        extra=self._extra)
         self.state_sub = None
@@ -90,8 +89,7 @@ class HysteresisObserverNode(Node):
         self.values = cand
         self.core.params = op          # memory (estimate, last sample) carries over
         self.core.nominal = nominal
-        self.inputs.configure(cand['stale_timeout'],
-                              0.0 if cand['lockstep'] else cand['max_stamp_lead'])
+        self.inputs.configure(cand)
         return ACCEPTED
 
     def _extra(self) -> dict[str, Any]:

@@ -100,8 +100,7 @@ class SwitchingControllerNode(Node):
         self._cstate = JointState(name=list(CONTROLLER_STATE_NAMES))
         self.matcher = StampMatcher()
         self.stats = LoopStats(self.dt_ns, latency=not v['lockstep'])
-        self.inputs = InputGuard(self, self.stats, v['stale_timeout'],
-                                 0.0 if v['lockstep'] else v['max_stamp_lead'])
+        self.inputs = InputGuard(self, self.stats, v)
         self.diagnostics = Diagnostics(self, self.stats, level=self.inputs.level,
                                        extra=self._extra)
         self.state_sub = self.hysteresis_sub = None
@@ -129,8 +128,7 @@ class SwitchingControllerNode(Node):
         self.core.nominal = nominal
         self.observer.params = op      # and the observer's estimate
         self.observer.nominal = nominal
-        self.inputs.configure(cand['stale_timeout'],
-                              0.0 if cand['lockstep'] else cand['max_stamp_lead'])
+        self.inputs.configure(cand)
         self.stats.count('parameter_sets')
         return ACCEPTED
 
