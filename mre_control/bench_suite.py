@@ -99,6 +99,17 @@ def matrix(rates: Sequence[float] = RATES, executors: Sequence[str] = EXECUTORS
     return configs
 
 
+def _runs_base(runs_dir: Path | None, prefix: str) -> tuple[Path, str | None]:
+    """Where the runs' output goes: ``runs_dir`` (created, kept), or a new temporary
+    directory (returned second, for the caller to remove)."""
+    if runs_dir is None:
+        tmp = tempfile.mkdtemp(prefix=prefix)
+        return Path(tmp), tmp
+    base = Path(runs_dir)
+    base.mkdir(parents=True, exist_ok=True)
+    return base, None
+
+
 def schedule(configs: Sequence[SuiteConfig], repeats: int) -> list[tuple[int, SuiteConfig]]:
     """Round robin: every configuration once, then again, ``repeats`` times, so a slow
     drift of the machine's load hits every configuration alike."""
@@ -698,13 +709,7 @@ def run_suite(configs: Sequence[SuiteConfig], repeats: int = 5, duration: float 
               log: Callable[[str], None] = print) -> dict[str, Any]:
     """Every configuration ``repeats`` times, round robin; the runs, their summary and
     the goals. Runs go to ``runs_dir`` (kept) or a temporary directory (removed)."""
-    tmp = None
-    if runs_dir is None:
-        tmp = tempfile.mkdtemp(prefix='mre-bench-')
-        base = Path(tmp)
-    else:
-        base = Path(runs_dir)
-        base.mkdir(parents=True, exist_ok=True)
+    base, tmp = _runs_base(runs_dir, 'mre-bench-')
     plan = schedule(configs, repeats)
     runs = []
     load0 = os.getloadavg()
@@ -828,13 +833,7 @@ def run_soak(seconds: float = 600.0, interval: float = 5.0, rate_hz: float = GOA
     env = suite_env(cfg.executor, env, cfg.rt_priority)
     for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE'):
         os.environ[key] = env[key]            # the listener must be on the run's domain
-    tmp = None
-    if runs_dir is None:
-        tmp = tempfile.mkdtemp(prefix='mre-soak-')
-        base = Path(tmp)
-    else:
-        base = Path(runs_dir)
-        base.mkdir(parents=True, exist_ok=True)
+    base, tmp = _runs_base(runs_dir, 'mre-soak-')
     listener = DiagnosticsListener()
     load0 = os.getloadavg()
     t_next = [time.monotonic() + 60.0]
