@@ -2,13 +2,15 @@
 
 ``make_ros`` builds :class:`Ros` helpers for the in-process ROS tests (test/nodes,
 test/live): each owns a private rclpy Context and the suite's executor, and is closed at
-the test's teardown. The directories' ``ros`` fixtures are built on it. This lives in a
+the test's teardown. The directories' ``ros`` fixtures are built on it. ``ros_env`` is
+the environment of the tests that start processes (test/e2e, test/live). This lives in a
 conftest because test modules are not importable across directories under
 ``--import-mode=importlib``. Nothing here imports rclpy until a test asks for it, so the
 core tests stay free of it.
 """
 from __future__ import annotations
 
+import os
 import time
 from typing import Any, Callable, Iterator
 
@@ -107,3 +109,18 @@ def make_ros() -> Iterator[Callable[..., Ros]]:
     yield make
     while made:
         made.pop().close()
+
+
+@pytest.fixture(scope='session')
+def ros_env(tmp_path_factory) -> dict[str, str]:
+    """The environment for the processes a test starts: the run's private ROS_DOMAIN_ID,
+    localhost discovery and a ROS log dir (``make test`` sets all three; if unset, set
+    here), applied to this process too, whose own rclpy must share them."""
+    env = dict(os.environ)
+    env.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 101))
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env.setdefault('ROS_LOG_DIR', str(tmp_path_factory.mktemp('ros_log')))
+    env['PYTHONUNBUFFERED'] = '1'
+    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR'):
+        os.environ[key] = env[key]
+    return env

@@ -5,7 +5,6 @@ ROS_LOG_DIR (``make test`` sets all three); if unset, they set their own.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 import subprocess
 import sys
@@ -18,17 +17,6 @@ pytest.importorskip('rclpy')
 
 REPO = Path(__file__).resolve().parents[2]
 
-
-@pytest.fixture(scope='session')
-def ros_env(tmp_path_factory) -> dict[str, str]:
-    env = dict(os.environ)
-    env.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 101))
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    env.setdefault('ROS_LOG_DIR', str(tmp_path_factory.mktemp('ros_log')))
-    env['PYTHONUNBUFFERED'] = '1'
-    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR'):
-        os.environ[key] = env[key]       # the test process's own rclpy uses them too
-    return env
 
 
 def mre_argv(*args: str) -> list[str]:

@@ -4,7 +4,6 @@ that spins the executor while a Foxglove client reads (one thread: the server ru
 SDK's own threads)."""
 from __future__ import annotations
 
-import os
 import socket
 from typing import Any
 
@@ -43,14 +42,3 @@ def bridge(ros):
         return ros.add(LiveBridgeNode(context=ros.context, parameter_overrides=overrides))
     return make
 
-
-@pytest.fixture(scope='session')
-def ros_env(tmp_path_factory) -> dict[str, str]:
-    env = dict(os.environ)
-    env.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 101))
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    env.setdefault('ROS_LOG_DIR', str(tmp_path_factory.mktemp('ros_log')))
-    env['PYTHONUNBUFFERED'] = '1'
-    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR'):
-        os.environ[key] = env[key]       # this process's rclpy uses them too
-    return env
