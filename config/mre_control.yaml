@@ -10,6 +10,8 @@
     qos_depth: 10
     # Lockstep mode: the plant steps only when the current of the last sample has arrived. Stamps are then simulated time, so the nodes report no wall-clock latency (the plant reports the round trip) and the driver's watchdog is off (the plant's lockstep_timeout takes its place) (structural). (read-only)
     lockstep: false
+    # History depth of the control path's subscriptions [messages]: the controller's /mre/state (and /mre/hysteresis), the driver's /mre/state and /mre/force_cmd, the plant's /mre/current_cmd. 1 keeps only the newest message, so a node that fell behind answers the newest sample instead of working through a queue of stale ones (a deeper queue only adds latency: see docs/benchmarks.md). Publishers and the recording side keep qos_depth (structural). (range [1, 1000]; read-only)
+    control_depth: 1
     # Report stale input (/diagnostics WARN 'stale input') when no valid /mre/state sample has arrived for this long [s], once samples have arrived. (range [0.001, 3600.0])
     stale_timeout: 0.1
     # Real time: reject a sample stamped more than this far ahead of the node clock [s] (a clock jump or a foreign publisher); 0 disables the check (hosts without synchronised clocks). Lockstep stamps are simulated time and are not checked. (range [0.0, 3600.0])
@@ -73,7 +75,7 @@ plant_simulator:
     startup_timeout: 10.0
     # After the subscribers have matched, wait this long before the first sample [s]: matching is seen by the publisher first, and a reader that has not yet matched drops best-effort samples. (range [0.0, 60.0])
     startup_settle: 0.25
-    # Subscribers of the state topic to wait for before the first sample [-] (observer, controller, driver; mre run adds its monitor). (range [0, 100]; read-only)
+    # Subscribers of the state topic to wait for before the first sample [-] (observer, controller, driver; mre run adds its recorder, or its own monitor when the run is not recorded). (range [0, 100]; read-only)
     min_subscribers: 3
     # Named true-plant parameter set; empty: use the plant.* parameters. A named set overwrites all plant.* at start-up. (one of '', 'table1_literal_si', 'table1_mm'; read-only)
     plant_set: ''

@@ -113,7 +113,7 @@ def _write(out: Path, result: dict[str, Any]) -> None:
 
 
 def run_bench(out: Path, repeats: int | None = 5, *, offline_part: bool = True,
-              suite_part: bool = False, quick: bool = False,
+              suite_part: bool = False, floor_part: bool = False, quick: bool = False,
               suite_duration: float | None = None, rates: Sequence[float] | None = None,
               executors: Sequence[str] | None = None, runs_dir: Path | None = None,
               command: Sequence[str] | None = None) -> dict[str, Any]:
@@ -132,6 +132,14 @@ def run_bench(out: Path, repeats: int | None = 5, *, offline_part: bool = True,
     if offline_part:
         result['offline'] = offline(reps)
         print_offline(result['offline'])
+    if floor_part:
+        from mre_control import bench_floor as bf
+        duration = float(suite_duration or preset['suite_duration'])
+        rates_f = rates or (1000.0,)
+        print(f'floor: {len(rates_f)} rate(s) x multi/single process x {reps} repeats, '
+              f'{duration:g} s each')
+        result['floor'] = bf.run_floor(rates_f, reps, duration)
+        print(bf.format_floor(result['floor']))
     if suite_part:
         from mre_control import bench_suite as bs
         configs = bs.matrix(rates or preset['rates'], executors or bs.EXECUTORS)

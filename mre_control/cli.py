@@ -83,17 +83,19 @@ def _bench(args: argparse.Namespace) -> int:
             raise ParameterError(f'--{name.replace("_", "-")}', value, '> 0')
     runs_dir = Path(args.runs_dir) if args.runs_dir else None
     if args.soak is not None:
-        if args.offline or args.suite:
-            raise ParameterError('--soak', args.soak, 'used without --offline and --suite')
+        if args.offline or args.suite or args.floor:
+            raise ParameterError('--soak', args.soak,
+                                 'used without --offline, --suite and --floor')
         run_soak_bench(Path(args.out or 'out/soak.json'), args.soak, args.soak_interval,
                        runs_dir, command=['mre', *sys.argv[1:]])
         return 0
     executors = args.executors.split(',') if args.executors else None
     if executors and any(e not in EXECUTORS for e in executors):
         raise ParameterError('--executors', args.executors, f'a list of {EXECUTORS}')
-    both = not args.offline and not args.suite
+    every = not args.offline and not args.suite and not args.floor
     run_bench(Path(args.out or 'out/bench.json'), args.repeats,
-              offline_part=args.offline or both, suite_part=args.suite or both,
+              offline_part=args.offline or every, suite_part=args.suite or every,
+              floor_part=args.floor or every,
               quick=args.quick, suite_duration=args.suite_duration,
               rates=_floats(args.rates, '--rates'), executors=executors, runs_dir=runs_dir,
               command=['mre', *sys.argv[1:]])
@@ -127,12 +129,16 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser(
         'bench', help='benchmarks: print a table, write JSON',
         description='Benchmarks that print numbers (never pass/fail) with the machine they '
-                    'ran on. No flag: offline and suite. See docs/benchmarks.md.')
+                    'ran on. No flag: offline, floor and suite. See docs/benchmarks.md.')
     bench.add_argument('--offline', action='store_true',
                        help='the offline part (real-time factor, batch throughput)')
     bench.add_argument('--suite', action='store_true',
                        help='the node suite: mre run over rates x process layout x executor, '
                             'with and without recording')
+    bench.add_argument('--floor', action='store_true',
+                       help='what rclpy and DDS allow here: the suite\'s loop of echo nodes '
+                            '(same topics, types, QoS, executor; no computation, no '
+                            'recorder), multi- and single-process, at 1 kHz (or --rates)')
     bench.add_argument('--soak', nargs='?', type=float, const=600.0, default=None,
                        metavar='SECONDS', help='one long real-time run at 1 kHz with '
                                                'recording (default 600 s); nothing else')

@@ -144,8 +144,11 @@ def _coerce_to(spec: Any, text: Any) -> Any:
 
 
 def build_overrides(args: argparse.Namespace, base: dict[str, dict[str, Any]],
-                    extra_subscribers: int = 0) -> dict[str, dict[str, Any]]:
-    """Node sections for the run's command-line settings (see :func:`suite.override_sections`)."""
+                    extra_subscribers: int = 0, monitor_subscribes: bool = True
+                    ) -> dict[str, dict[str, Any]]:
+    """Node sections for the run's command-line settings (see :func:`suite.override_sections`).
+    The plant waits for 3 state subscribers (observer, controller, driver), the monitor's
+    if it subscribes (``monitor_subscribes``: an unrecorded run) and ``extra_subscribers``."""
     from mre_control.core.params import parameter_set
     from mre_control.suite import CONTROLLER, NODES, OBSERVER, PLANT, effective_params, specs_of
     from mre_sim.nodes.road_sampler import format_options, parse_options
@@ -200,7 +203,7 @@ def build_overrides(args: argparse.Namespace, base: dict[str, dict[str, Any]],
     scenario = out[PLANT].get('scenario', eff0[PLANT]['scenario'])
     duration = args.duration if args.duration is not None else SCENARIOS[scenario][2]
     put('duration', float(duration), [PLANT])
-    put('min_subscribers', 4 + extra_subscribers, [PLANT])   # 3 nodes + this monitor
+    put('min_subscribers', 3 + int(monitor_subscribes) + extra_subscribers, [PLANT])
     eff = effective_params([base, out])
     if eff[CONTROLLER]['strategy'] == 'passive' and 'initial_current' not in out[PLANT]:
         # The offline loop holds passive_current from t = 0 for the passive strategy.
@@ -337,10 +340,14 @@ def run_command(args: argparse.Namespace) -> int:
     base = read_params_file(base_path)
     hook = _record_hook()
     extra: list[tuple[str, list[str]]] = []
+    bag = None                # recorded: the time series is read from it after the run
     if hook is not None and not args.no_record:
         extra = list(hook(bag=Path(args.bag) if args.bag else None, out=out,
                           params_files=[base_path]) or [])
-    overrides = build_overrides(args, base, extra_subscribers=len(extra))
+        from mre_control.bag import default_bag
+        bag = default_bag(Path(args.bag) if args.bag else None, out)
+    overrides = build_overrides(args, base, extra_subscribers=len(extra),
+                                monitor_subscribes=bag is None)
     if args.foxglove is not None:  # not counted: it subscribes only while a viewer watches
         from mre_control.live import live_bridge_hook
         extra += live_bridge_hook(args.foxglove)
@@ -353,20 +360,23 @@ def run_command(args: argparse.Namespace) -> int:
     write_params_file(ov_path, overrides)
     lease = resolve_domain(args.domain_id, os.environ)
     try:
-        return _run(args, lease, out, base_path, overrides, eff, extra, steps, rate)
+        return _run(args, lease, out, base_path, overrides, eff, extra, steps, rate, bag)
     finally:
         lease.release()
 
 
 def _run(args: argparse.Namespace, lease: DomainLease, out: Path, base_path: Path,
          overrides: dict[str, dict[str, Any]], eff: dict[str, dict[str, Any]],
-         extra: list[tuple[str, list[str]]], steps: int, rate: float) -> int:
-    """The run itself, on the domain of ``lease`` (see :func:`run_command`)."""
+         extra: list[tuple[str, list[str]]], steps: int, rate: float,
+         bag: Path | None) -> int:
+    """The run itself, on the domain of ``lease`` (see :func:`run_command`); the time
+    series comes from ``bag`` when the run is recorded, else from the monitor."""
     import numpy as np
     import rclpy
     from rclpy.context import Context
     from rclpy.signals import SignalHandlerOptions
 
+    from mre_control.bag import RECORDER
     from mre_control.cli import write_run
     from mre_control.core.metrics import run_metrics
     from mre_control.nodes.common import RT_PRIORITY_ENV, apply_rt_priority, make_executor
@@ -405,7 +415,8 @@ def _run(args: argparse.Namespace, lease: DomainLease, out: Path, base_path: Pat
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
-    monitor = RunMonitorNode(rate, lockstep=bool(p['lockstep']), context=ctx)
+    monitor = RunMonitorNode(rate, lockstep=bool(p['lockstep']), collect=bag is None,
+                             context=ctx)
     executor = make_executor(ctx)
     executor.add_node(monitor)
     procs: list[Process] = []
@@ -421,6 +432,7 @@ def _run(args: argparse.Namespace, lease: DomainLease, out: Path, base_path: Pat
         os.replace(tmp, pids_path)
 
     wall0 = time.monotonic()
+    since_ns = time.time_ns()         # a continued --bag holds earlier runs before this
     try:
         if args.single_process:
             procs.append(Process('suite', [sys.executable, '-m', SINGLE_PROCESS_MODULE]
@@ -443,8 +455,8 @@ def _run(args: argparse.Namespace, lease: DomainLease, out: Path, base_path: Pat
             t_check = time.monotonic() + 0.05
             while time.monotonic() < t_check:
                 executor.spin_once(timeout_sec=0.01)
-            if monitor.state_sub is None and (monitor.inputs_matched()
-                                              or time.monotonic() > ready_deadline):
+            if monitor.waiting_for_inputs and (monitor.inputs_matched()
+                                               or time.monotonic() > ready_deadline):
                 monitor.subscribe_state()
             if progress is not None and monitor.samples:
                 progress(min(monitor.samples, steps), steps)
@@ -484,6 +496,8 @@ def _run(args: argparse.Namespace, lease: DomainLease, out: Path, base_path: Pat
                     if proc in loop_procs:
                         fatal = True
                     else:             # the loop does not need it: report it, go on
+                        if proc.name == RECORDER:
+                            monitor.start_collecting()    # the rest of the run from here
                         print(f'mre run: {proc.name} exited with {exit_text(rc)}; the run '
                               'goes on without it (exit code 1 at the end)', file=sys.stderr)
             if fatal:
@@ -505,7 +519,7 @@ def _run(args: argparse.Namespace, lease: DomainLease, out: Path, base_path: Pat
                     died.append(proc.name)
             else:
                 proc.stop()
-        cols, summary = monitor.columns()
+        cols, summary = monitor.columns(_recorded(bag, since_ns, monitor.store))
         diagnostics = dict(monitor.diagnostics)
         executor.remove_node(monitor)
         executor.shutdown()
@@ -558,13 +572,28 @@ def _run(args: argparse.Namespace, lease: DomainLease, out: Path, base_path: Pat
     return 130 if stop['reason'] == 'interrupted' else 0
 
 
+def _recorded(bag: Path | None, since_ns: int, live: Any) -> Any:
+    """The run's samples from its bag (None for an unrecorded run: the monitor has
+    them), followed by what the monitor collected itself after a recorder died."""
+    if bag is None:
+        return None
+    from mre_control.bag import run_samples
+    from mre_control.bag.samples import SampleStore
+    store = SampleStore()
+    try:
+        store.extend(run_samples(bag, since_ns))
+    except Exception as exc:  # noqa: BLE001 - report it; the monitor's part still counts
+        print(f'mre run: could not read the run from {bag}: {exc}', file=sys.stderr)
+    store.extend(live)
+    return store
+
+
 def _intake(monitor: Any) -> tuple[int, int]:
     """What the monitor has received of the run's samples (not the currents: a tripped
     watchdog keeps publishing them after the plant's end) and the plant's latest
     /diagnostics (a new dict per message)."""
-    stores = (monitor.state, monitor.accel, monitor.truth, monitor.hysteresis,
-              monitor.force, monitor.cstate)
-    return sum(len(d) for d in stores), id(monitor.diagnostics.get('plant_simulator'))
+    return (monitor.store.total(exclude=('current',)),
+            id(monitor.diagnostics.get('plant_simulator')))
 
 
 def _drain(executor: Any, monitor: Any) -> None:

@@ -270,9 +270,11 @@ def test_bench_cli_flags(monkeypatch):
 
     name, out, repeats, kw = run()
     assert (name, out, repeats) == ('bench', 'out/bench.json', None)
-    assert kw['offline_part'] and kw['suite_part'] and not kw['quick']
+    assert kw['offline_part'] and kw['suite_part'] and kw['floor_part'] and not kw['quick']
     _, _, _, kw = run('--offline')
-    assert kw['offline_part'] and not kw['suite_part']
+    assert kw['offline_part'] and not kw['suite_part'] and not kw['floor_part']
+    _, _, _, kw = run('--floor')
+    assert kw['floor_part'] and not kw['offline_part'] and not kw['suite_part']
     _, _, repeats, kw = run('--suite', '--quick', '--repeats', '2', '--rates', '500,1000',
                             '--executors', 'events', '--suite-duration', '3')
     assert not kw['offline_part'] and kw['suite_part'] and kw['quick'] and repeats == 2
@@ -283,7 +285,8 @@ def test_bench_cli_flags(monkeypatch):
         'soak', 'x.json', 30.0, 2.0)
 
 
-@pytest.mark.parametrize('argv', [['--soak', '10', '--suite'], ['--rates', '0,1000'],
+@pytest.mark.parametrize('argv', [['--soak', '10', '--suite'], ['--soak', '10', '--floor'],
+                                  ['--rates', '0,1000'],
                                   ['--executors', 'multi'], ['--repeats', '0'],
                                   ['--soak', '-1']])
 def test_bench_cli_refuses_bad_flags(argv, capsys):
@@ -297,3 +300,28 @@ def test_machine_info_and_quick_preset():
     assert {'cpu', 'cores', 'python', 'numpy', 'rclpy', 'psutil', 'rmw', 'date'} <= set(info)
     assert bench.QUICK['repeats'] == 1 and bench.QUICK['rates'] == (1000.0,)
     assert bench.DEFAULTS['rates'] == bs.RATES
+
+
+def test_floor_summary_from_the_plants_latencies_and_every_process_cpu():
+    from mre_control import bench_floor as bf
+    plant = {'roles': ['plant'], 'cpu_pct': 30.0, 'published': 10,
+             'latency_ns': [500_000] * 6 + [1_500_000] * 2}        # 8 of 10 answered
+    others = [{'roles': ['controller'], 'cpu_pct': 25.0},
+              {'roles': ['driver'], 'cpu_pct': 20.0}]
+    s = bf.summarize(plant, others, 1000.0)
+    assert s['p50_ms'] == 0.5 and s['max_ms'] == 1.5
+    assert s['unanswered_pct'] == pytest.approx(20.0)
+    assert s['late_pct'] == pytest.approx(25.0)          # 2 of 8 slower than 1 ms
+    assert s['cpu_pct'] == {'plant': 30.0, 'controller': 25.0, 'driver': 20.0}
+    assert s['cpu_total_pct'] == 75.0
+    empty = bf.summarize({'roles': ['plant'], 'cpu_pct': 1.0}, [], 1000.0)
+    assert math.isnan(empty['p50_ms']) and math.isnan(empty['unanswered_pct'])
+
+
+@pytest.mark.ros
+def test_floor_single_process_closes_its_loop(ros_env):
+    """A short real floor run in this process: samples go round the echo loop."""
+    from mre_control import bench_floor as bf
+    s = bf.floor_run('single', 1000.0, 0.5)
+    assert s['published'] > 100
+    assert s['unanswered_pct'] < 100.0 and s['p50_ms'] > 0.0

@@ -17,8 +17,17 @@ from .metadata import TopicInfo, read_metadata
 from .repair import repair_bag, scan_mcap
 from .writer import BagWriter, mcap_files
 
-__all__ = ['BagWriter', 'TopicInfo', 'mcap_files', 'read_metadata', 'record_hook',
-           'repair_bag', 'scan_mcap']
+__all__ = ['RECORDER', 'BagWriter', 'TopicInfo', 'default_bag', 'mcap_files', 'read_metadata',
+           'record_hook', 'repair_bag', 'run_samples', 'scan_mcap']
+
+
+RECORDER = 'bag_recorder'
+"""The recorder's process name in ``mre run`` (logs/bag_recorder.log, pids.json)."""
+
+
+def default_bag(bag: Path | None, out: Path) -> Path:
+    """The bag ``mre run --out OUT [--bag BAG]`` records into: BAG, else ``OUT/bag``."""
+    return Path(bag) if bag is not None else Path(out) / 'bag'
 
 
 def record_hook(bag: Path | None, out: Path, params_files: Sequence[Path] = ()
@@ -37,7 +46,7 @@ def record_hook(bag: Path | None, out: Path, params_files: Sequence[Path] = ()
 
     from . import suite
     if bag is None:
-        bag = Path(out) / 'bag'
+        bag = default_bag(None, out)
         if bag.is_dir() and ((bag / 'metadata.yaml').exists() or any(bag.glob('*.mcap'))):
             shutil.rmtree(bag)
     bag = Path(bag)
@@ -48,4 +57,23 @@ def record_hook(bag: Path | None, out: Path, params_files: Sequence[Path] = ()
     argv = [sys.executable, '-m', 'mre_control.nodes.bag_recorder', '--ros-args',
             '-p', f'bag_path:={bag}', '-p', f'topics:=[{topics}]',
             '-p', 'custom_data:=[' + ','.join(json.dumps(c) for c in custom) + ']']
-    return [('bag_recorder', argv)]
+    return [(RECORDER, argv)]
+
+
+def run_samples(bag: Path, since_ns: int = 0):
+    """The samples of the run recorded into ``bag`` from ``since_ns`` [ns since epoch]
+    on (:func:`mre_control.bag.samples.bag_samples`). A torn bag (the recorder was
+    killed) is read from a repaired copy, so the bag itself stays as the recorder left
+    it (``mre bag repair`` is the user's to run)."""
+    import shutil
+    import tempfile
+
+    from .repair import needs_repair
+    from .samples import bag_samples
+    if not needs_repair(bag):
+        return bag_samples(bag, since_ns)
+    with tempfile.TemporaryDirectory(prefix='mre_bag_') as tmp:
+        copy = Path(tmp) / bag.name
+        shutil.copytree(bag, copy)
+        repair_bag(copy)
+        return bag_samples(copy, since_ns)

@@ -176,7 +176,7 @@ class CurrentDriverNode(Node):
             pass
 
     def _subscribe(self) -> None:
-        depth = int(self.values['qos_depth'])
+        depth = int(self.values['control_depth'])
         self.force_sub = self.create_subscription(
             WrenchStamped, TOPICS['force'], self._on_force, command_qos(depth))
         self.state_sub = self.create_subscription(

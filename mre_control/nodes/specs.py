@@ -139,6 +139,23 @@ def common_specs() -> list[ParamSpec]:
     ]
 
 
+CONTROL_DEPTH = 1
+"""Default history depth of the control path's subscriptions (see control_specs)."""
+
+
+def control_specs() -> list[ParamSpec]:
+    """The control path's subscriptions (plant, controller, driver)."""
+    return [
+        _spec('control_depth', CONTROL_DEPTH, 'History depth of the control path\'s '
+              'subscriptions [messages]: the controller\'s /mre/state (and /mre/hysteresis), '
+              'the driver\'s /mre/state and /mre/force_cmd, the plant\'s /mre/current_cmd. '
+              '1 keeps only the newest message, so a node that fell behind answers the '
+              'newest sample instead of working through a queue of stale ones (a deeper '
+              'queue only adds latency: see docs/benchmarks.md). Publishers and the '
+              'recording side keep qos_depth (structural).', 1, 1000, read_only=True),
+    ]
+
+
 def input_specs() -> list[ParamSpec]:
     """Input checks of the nodes that take /mre/state (observer, controller, driver)."""
     return [
@@ -155,7 +172,7 @@ def input_specs() -> list[ParamSpec]:
 def controller_specs() -> list[ParamSpec]:
     """switching_controller: every ControllerParams field and the nominal model."""
     base = ControllerParams()
-    out = common_specs() + input_specs()
+    out = common_specs() + control_specs() + input_specs()
     for f in fields(ControllerParams):
         text, lo, hi = _CONTROLLER_FIELDS[f.name]
         value = getattr(base, f.name)
@@ -212,7 +229,7 @@ def lockstep_spec() -> ParamSpec:
 
 def driver_specs() -> list[ParamSpec]:
     """current_driver: the nominal model, the current limit, the watchdog."""
-    return common_specs() + input_specs() + [
+    return common_specs() + control_specs() + input_specs() + [
         _spec('i_max', float(ControllerParams().i_max), _CONTROLLER_FIELDS['i_max'][0],
               0.0, 100.0),
         _spec('slew_rate', 0.0, 'Largest change of the commanded current [A/s] (the '
@@ -232,7 +249,7 @@ def driver_specs() -> list[ParamSpec]:
 def plant_specs() -> list[ParamSpec]:
     """plant_simulator: scenario, timing, the true plant and road options."""
     sets = ('',) + tuple(sorted(PARAMETER_SETS))
-    return common_specs() + [
+    return common_specs() + control_specs() + [
         _spec('scenario', 'bump', 'Road scenario (as mre simulate --scenario).',
               choices=sorted(SCENARIOS), read_only=True),
         _spec('duration', 0.0, 'Simulated time [s]; the node exits after it. 0 runs '
@@ -256,7 +273,8 @@ def plant_specs() -> list[ParamSpec]:
               'reader that has not yet matched drops best-effort samples.', 0.0, 60.0),
         _spec('min_subscribers', 3, 'Subscribers of the state topic to wait for before '
               'the first sample [-] (observer, controller, driver; mre run adds its '
-              'monitor).', 0, 100, read_only=True),
+              'recorder, or its own monitor when the run is not recorded).', 0, 100,
+              read_only=True),
         _spec('plant_set', '', 'Named true-plant parameter set; empty: use the plant.* '
               'parameters. A named set overwrites all plant.* at start-up.', choices=sets,
               read_only=True),

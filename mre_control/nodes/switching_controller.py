@@ -108,7 +108,7 @@ class SwitchingControllerNode(Node):
         self.add_on_set_parameters_callback(self._on_set)
 
     def _subscribe(self) -> None:
-        qos = sensor_qos(int(self.values['qos_depth']))
+        qos = sensor_qos(int(self.values['control_depth']))
         if not self.internal:
             self.hysteresis_sub = self.create_subscription(
                 WrenchStamped, TOPICS['hysteresis'], self._on_hysteresis, qos)

@@ -111,7 +111,8 @@ class PlantSimulatorNode(Node):
         self.accel_pub = self.create_publisher(Imu, TOPICS['accel'], sq)
         self.truth_pub = self.create_publisher(JointState, TOPICS['truth'], sq)
         self.current_sub = self.create_subscription(
-            JointState, TOPICS['current'], self._on_current, command_qos(depth))
+            JointState, TOPICS['current'], self._on_current,
+            command_qos(int(v['control_depth'])))
 
         self._state_msg = JointState(name=list(STATE_NAMES))
         self._accel_msg = Imu()

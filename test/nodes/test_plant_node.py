@@ -85,8 +85,10 @@ def test_lockstep_retry_timeout_and_stale_currents(ros):
     assert ros.spin_until(lambda: node.k == 1, timeout=2.0)
     assert node.counters['timeouts'] == 1
     # A current for an old sample, or a malformed one, changes nothing.
+    # (one at a time: the plant's subscription keeps only the newest, control_depth 1)
     n = len(states)
     pub.publish(_current(t0, 3.0))
+    ros.spin_for(0.05)
     bad = _current(t0 + DT_NS, float('nan'))
     pub.publish(bad)
     ros.spin_for(0.05)

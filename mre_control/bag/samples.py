@@ -1,0 +1,156 @@
+"""A run's samples, topic by topic, lined up on the state samples: what ``mre run``
+writes as timeseries.csv and the ``suite`` block of run.json.
+
+Two sources fill the same :class:`SampleStore`: the run monitor's subscriptions
+(``mre run --no-record``) and the run's bag, streamed once after the run
+(:func:`bag_samples`; ``mre run`` with recording, so the monitor subscribes to nothing
+but /diagnostics and costs the loop no CPU). :func:`align_samples` then gives
+``simulation.COLUMNS`` on the grid ``t = k dt`` of the state stamps, NaN where a
+sample's message is missing, and what was missing.
+
+Storage is compact (``array`` of int64 stamps and float64 values per column, about 0.3
+kB per sample for every topic), so a run of hours fits in memory where one dict per
+message did not (1.3 GB after 10 min at 1 kHz).
+"""
+from __future__ import annotations
+
+from array import array
+import math
+import os
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+from . import suite
+
+TOPIC_COLUMNS: dict[str, tuple[str, ...]] = {
+    'state': ('xs', 'vs', 'xu', 'vu', 'zr', 'current_applied'),
+    'accel': ('acc_s',),
+    'truth': suite.TRUTH_NAMES,
+    'hysteresis': ('phi_hat',),
+    'force': ('force_cmd',),
+    'current': ('current',),
+    'controller_state': suite.CONTROLLER_STATE_NAMES,
+}
+"""Store key -> the columns its messages carry (the order of :meth:`SampleStore.add`)."""
+
+BAG_TOPICS = {suite.STATE: 'state', suite.ACCEL: 'accel', suite.TRUTH: 'truth',
+              suite.HYSTERESIS: 'hysteresis', suite.FORCE: 'force',
+              suite.CURRENT: 'current', suite.CONTROLLER_STATE: 'controller_state'}
+"""Bag topic -> store key."""
+
+_BAG_NAMES = {'current_applied': 'applied_current'}   # decode_columns' name for it
+
+
+class TopicSamples:
+    """One topic's messages in arrival order: header stamps [ns] and value columns."""
+
+    __slots__ = ('names', 'stamps', 'values')
+
+    def __init__(self, names: tuple[str, ...]):
+        self.names = names
+        self.stamps = array('q')
+        self.values = tuple(array('d') for _ in names)
+
+    def add(self, stamp_ns: int, row: Iterable[float]) -> None:
+        """Append one message (``row`` in the order of ``names``)."""
+        self.stamps.append(stamp_ns)
+        for column, value in zip(self.values, row):
+            column.append(value)
+
+    def __len__(self) -> int:
+        return len(self.stamps)
+
+
+class SampleStore:
+    """Every topic of :data:`TOPIC_COLUMNS`, appended to as messages arrive."""
+
+    def __init__(self) -> None:
+        self.topics = {key: TopicSamples(names) for key, names in TOPIC_COLUMNS.items()}
+
+    def add(self, key: str, stamp_ns: int, row: Iterable[float]) -> None:
+        self.topics[key].add(stamp_ns, row)
+
+    def extend(self, other: SampleStore) -> None:
+        """Append every message of ``other`` (after this store's: the first of a stamp
+        counts, so ``self`` wins where both have one)."""
+        for key, topic in other.topics.items():
+            mine = self.topics[key]
+            mine.stamps.extend(topic.stamps)
+            for column, more in zip(mine.values, topic.values):
+                column.extend(more)
+
+    def count(self, key: str) -> int:
+        """Messages of ``key`` so far (repeated stamps included)."""
+        return len(self.topics[key])
+
+    def total(self, exclude: tuple[str, ...] = ()) -> int:
+        """Messages of every topic but ``exclude`` so far."""
+        return sum(len(t) for k, t in self.topics.items() if k not in exclude)
+
+
+def align_samples(store: SampleStore, rate_hz: float) -> tuple[dict[str, np.ndarray],
+                                                               dict[str, Any]]:
+    """``simulation.COLUMNS`` (plus ``current_applied``, the current the plant held over
+    the period before each sample) with one row per distinct state stamp, ``t = k dt``
+    with k counted from the first state sample; the first message of each stamp counts
+    (a lockstep re-send repeats it). Returns ``(columns, summary)``: samples, gaps in the
+    state stamps, per topic the state samples without a message of their stamp, and the
+    applied current's max and RMS [A]."""
+    from mre_control.simulation import COLUMNS
+    dt_ns, dt = int(round(1e9 / rate_hz)), 1.0 / rate_hz
+    state = store.topics['state']
+    stamps, first = np.unique(np.frombuffer(state.stamps, dtype=np.int64),
+                              return_index=True)
+    n = int(stamps.size)
+    cols = {c: np.full(n, math.nan) for c in COLUMNS}
+    cols['current_applied'] = np.full(n, math.nan)
+    t0 = int(stamps[0]) if n else 0
+    cols['t'] = np.rint((stamps - t0) / dt_ns) * dt
+    missing = {}
+    for key, topic in store.topics.items():
+        got = np.frombuffer(topic.stamps, dtype=np.int64)
+        uniq, idx = np.unique(got, return_index=True)
+        if key == 'state':
+            rows, src = np.arange(n), first
+        else:
+            pos = np.minimum(np.searchsorted(uniq, stamps), max(uniq.size - 1, 0))
+            hit = (uniq[pos] == stamps) if uniq.size else np.zeros(n, dtype=bool)
+            rows, src = np.nonzero(hit)[0], idx[pos[hit]]
+            missing[key] = n - int(rows.size)
+        for name, values in zip(topic.names, topic.values):
+            if name in cols and rows.size:
+                cols[name][rows] = np.frombuffer(values, dtype=np.float64)[src]
+    gaps = int(round((int(stamps[-1]) - t0) / dt_ns)) + 1 - n if n else 0
+    a = cols['current_applied']
+    summary = {'samples': n, 'state_gaps': gaps, 'missing': missing,
+               'applied_current_max': float(a.max()) if n else math.nan,
+               'applied_current_rms': float(np.sqrt(np.mean(a * a))) if n else math.nan}
+    return cols, summary
+
+
+def bag_samples(path: os.PathLike | str, since_ns: int = 0) -> SampleStore:
+    """The suite's topics of a bag, streamed (one message decoded at a time), keeping the
+    messages logged at or after ``since_ns`` [ns since epoch] (a bag continued over
+    several runs holds the earlier ones too)."""
+    from rosbags.highlevel import AnyReader
+
+    from .schemas import typestore
+    store = SampleStore()
+    with AnyReader([Path(path)], default_typestore=typestore()) as reader:
+        conns = [c for c in reader.connections if c.topic in BAG_TOPICS]
+        for conn, log_ns, data in reader.messages(connections=conns):
+            if log_ns < since_ns:
+                continue
+            msg = reader.deserialize(data, conn.msgtype)
+            key = BAG_TOPICS[conn.topic]
+            values = suite.decode_columns(conn.topic, msg)
+            names = TOPIC_COLUMNS[key]
+            row = [values.get(_BAG_NAMES.get(n, n)) for n in names]
+            if any(v is None for v in row):
+                continue          # malformed for the suite: as the monitor, skip it
+            stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+            store.add(key, stamp, row)
+    return store
+

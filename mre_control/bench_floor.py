@@ -1,0 +1,275 @@
+"""``mre bench --floor``: what rclpy and DDS allow on this machine, as the reference for
+the suite's figures.
+
+The suite's loop with the computation taken out: a plant node publishes a 4-joint
+JointState on a wall-clock timer (``ticks_per_period`` ticks per period, the sample that
+is due is published, stamped with its scheduled time, as the plant simulator does); an
+echo controller answers each state sample with a WrenchStamped; an echo driver matches
+state and force by stamp and answers with a JointState current, which the plant
+receives. The topics, message types, QoS (``sensor_qos`` for the state, ``command_qos``
+for the commands, subscriptions at ``CONTROL_DEPTH``), executor and spin loop are the
+suite's own (:mod:`mre_control.nodes.common`); there is no recorder, no observer, no
+side topic and no control math. Latency is the suite's: the sample's scheduled stamp to
+the current's arrival in the plant.
+
+``multi``: three processes (``python -m mre_control.bench_floor ROLE``), the default
+layout of ``mre run``; ``single``: the three nodes on one executor in one process, as
+``mre run --single-process``.
+"""
+from __future__ import annotations
+
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+from typing import Any, Sequence
+
+import numpy as np
+
+ROLES = ('controller', 'driver', 'plant')
+TOPICS = {'state': '/mre_floor/state', 'force': '/mre_floor/force',
+          'current': '/mre_floor/current'}
+SETTLE_S = 0.5
+"""Seconds after the plant sees its subscribers before the first sample (discovery)."""
+IDLE_END_S = 1.0
+"""An echo process ends this long after the last state sample."""
+
+
+def make_nodes(roles: Sequence[str], rate_hz: float, duration: float, context=None):
+    """The echo nodes of ``roles`` (rclpy imported here, not at module import)."""
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from mre_control.nodes.common import command_qos, sensor_qos, set_stamp, stamp_to_ns
+    from mre_control.nodes.specs import CONTROL_DEPTH
+
+    dt_ns = int(round(1e9 / rate_hz))
+    steps = int(round(duration * rate_hz))
+
+    class Plant(Node):
+        def __init__(self) -> None:
+            super().__init__('floor_plant', context=context)
+            self.pub = self.create_publisher(JointState, TOPICS['state'], sensor_qos())
+            self.create_subscription(JointState, TOPICS['current'], self.on_current,
+                                     command_qos(CONTROL_DEPTH))
+            self.msg = JointState(name=['sprung', 'unsprung', 'road', 'mre_coil'])
+            self.latency: list[int] = []
+            self.k = 0
+            self.t0: int | None = None
+            self.ready_at: float | None = None
+            self.published = 0
+            self.finished = False
+            self.create_timer(dt_ns / 4e9, self.tick)
+
+        def tick(self) -> None:
+            now = time.monotonic_ns()
+            if self.t0 is None:
+                if self.pub.get_subscription_count() < 2:
+                    return
+                self.ready_at = self.ready_at or time.monotonic()
+                if time.monotonic() - self.ready_at < SETTLE_S:
+                    return
+                self.t0 = now
+            due = (now - self.t0) // dt_ns
+            if due >= steps:
+                self.finished = True
+                return
+            if due < self.k:
+                return
+            self.k = due + 1
+            set_stamp(self.msg.header.stamp, self.t0 + due * dt_ns)
+            self.msg.position = [0.1, 0.2, 0.3, 0.0]
+            self.msg.velocity = [0.1, 0.2, 0.3, 0.0]
+            self.msg.effort = [0.0, 0.0, 0.0, 1.0]
+            self.pub.publish(self.msg)
+            self.published += 1
+
+        def on_current(self, msg: Any) -> None:
+            self.latency.append(time.monotonic_ns() - stamp_to_ns(msg.header.stamp))
+
+    class Controller(Node):
+        def __init__(self) -> None:
+            super().__init__('floor_controller', context=context)
+            self.pub = self.create_publisher(WrenchStamped, TOPICS['force'], command_qos())
+            self.create_subscription(JointState, TOPICS['state'], self.on_state,
+                                     sensor_qos(CONTROL_DEPTH))
+            self.out = WrenchStamped()
+            self.last_msg: float | None = None
+
+        def on_state(self, msg: Any) -> None:
+            self.last_msg = time.monotonic()
+            self.out.header.stamp = msg.header.stamp
+            self.out.wrench.force.z = msg.position[0]
+            self.pub.publish(self.out)
+
+    class Driver(Node):
+        def __init__(self) -> None:
+            super().__init__('floor_driver', context=context)
+            self.pub = self.create_publisher(JointState, TOPICS['current'], command_qos())
+            self.create_subscription(JointState, TOPICS['state'], self.on_state,
+                                     sensor_qos(CONTROL_DEPTH))
+            self.create_subscription(WrenchStamped, TOPICS['force'], self.on_force,
+                                     command_qos(CONTROL_DEPTH))
+            self.out = JointState(name=['mre_coil'])
+            self.states: dict[int, float] = {}
+            self.last_msg: float | None = None
+
+        def on_state(self, msg: Any) -> None:
+            self.last_msg = time.monotonic()
+            self.states[stamp_to_ns(msg.header.stamp)] = msg.position[0]
+            if len(self.states) > 32:
+                del self.states[min(self.states)]
+
+        def on_force(self, msg: Any) -> None:
+            if self.states.pop(stamp_to_ns(msg.header.stamp), None) is None:
+                return
+            self.out.header.stamp = msg.header.stamp
+            self.out.effort = [msg.wrench.force.z]
+            self.pub.publish(self.out)
+
+    kinds = {'plant': Plant, 'controller': Controller, 'driver': Driver}
+    return [kinds[r]() for r in roles]
+
+
+def _cpu_s() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def run_roles(roles: Sequence[str], rate_hz: float, duration: float,
+              timeout: float) -> dict[str, Any]:
+    """Spin the nodes of ``roles`` in this process until the plant is done (without a
+    plant: until the samples have stopped for IDLE_END_S), at most ``timeout`` [s];
+    return what the plant measured and this process's CPU over the loop."""
+    import rclpy
+    from rclpy.context import Context
+
+    from mre_control.nodes.common import make_executor
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        nodes = make_nodes(roles, rate_hz, duration, context)
+        executor = make_executor(context)
+        for node in nodes:
+            executor.add_node(node)
+        plant = next((n for n in nodes if n.get_name() == 'floor_plant'), None)
+        echo = nodes[0]
+        end = time.monotonic() + timeout
+        cpu0 = wall0 = None
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+            now = time.monotonic()
+            if plant is not None and plant.finished:
+                break
+            if plant is None and echo.last_msg is not None and now - echo.last_msg > IDLE_END_S:
+                break
+            started = plant.t0 is not None if plant is not None else echo.last_msg is not None
+            if cpu0 is None and started:
+                cpu0, wall0 = _cpu_s(), now
+        loop_s = time.monotonic() - wall0 if wall0 is not None else 0.0
+        if plant is None and loop_s:
+            loop_s -= IDLE_END_S          # (idle: spin_once sleeps)
+        cpu_pct = 100.0 * (_cpu_s() - cpu0) / loop_s if cpu0 is not None and loop_s else 0.0
+        out: dict[str, Any] = {'roles': list(roles), 'cpu_pct': cpu_pct}
+        if plant is not None:
+            out.update(latency_ns=plant.latency, published=plant.published)
+        for node in nodes:
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        return out
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def floor_run(layout: str, rate_hz: float = 1000.0, duration: float = 5.0) -> dict[str, Any]:
+    """One floor run (``multi`` or ``single``); the statistics of :func:`summarize`."""
+    if layout == 'single':
+        return summarize(run_roles(ROLES, rate_hz, duration, duration + 30.0), [], rate_hz)
+    env = dict(os.environ)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    cmd = [sys.executable, '-m', 'mre_control.bench_floor', '--rate', str(rate_hz),
+           '--duration', str(duration)]
+    timeout = str(duration + 30.0)
+    echoes = [subprocess.Popen(cmd + ['--role', r, '--timeout', timeout], env=env,
+                               stdout=subprocess.PIPE, text=True) for r in ROLES[:2]]
+    try:
+        plant = subprocess.run(cmd + ['--role', 'plant', '--timeout', timeout], env=env,
+                               stdout=subprocess.PIPE, text=True, check=True)
+        others = [json.loads(p.communicate(timeout=30)[0] or '{}') for p in echoes]
+    finally:
+        for p in echoes:
+            if p.poll() is None:
+                p.kill()
+    return summarize(json.loads(plant.stdout), others, rate_hz)
+
+
+def summarize(plant: dict[str, Any], others: list[dict[str, Any]], rate_hz: float
+              ) -> dict[str, Any]:
+    """Latency quantiles [ms], answered and late fractions [%], CPU [% of a core]."""
+    lat = np.asarray(plant.get('latency_ns', []), dtype=float) / 1e6
+    published = int(plant.get('published', 0))
+    q = (np.percentile(lat, [50, 99, 99.9]) if lat.size else [np.nan] * 3)
+    cpu = {'+'.join(plant['roles']): plant['cpu_pct'],
+           **{o['roles'][0]: o.get('cpu_pct', np.nan) for o in others if o}}
+    return {'p50_ms': float(q[0]), 'p99_ms': float(q[1]), 'p999_ms': float(q[2]),
+            'max_ms': float(lat.max()) if lat.size else np.nan,
+            'published': published,
+            'unanswered_pct': 100.0 * (1 - lat.size / published) if published else np.nan,
+            'late_pct': 100.0 * float(np.mean(lat > 1e3 / rate_hz)) if lat.size else np.nan,
+            'cpu_pct': cpu, 'cpu_total_pct': float(sum(cpu.values()))}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """One role of a multi-process floor run; prints its JSON result on stdout."""
+    import argparse
+    ap = argparse.ArgumentParser(prog='python -m mre_control.bench_floor')
+    ap.add_argument('--role', choices=ROLES, required=True)
+    ap.add_argument('--rate', type=float, default=1000.0)
+    ap.add_argument('--duration', type=float, default=5.0)
+    ap.add_argument('--timeout', type=float, default=35.0)
+    args = ap.parse_args(argv)
+    print(json.dumps(run_roles([args.role], args.rate, args.duration, args.timeout)))
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
+
+
+# --- the bench part -------------------------------------------------------------------
+FLOOR_COLUMNS = (('p50 ms', 'p50_ms'), ('p99 ms', 'p99_ms'), ('p99.9 ms', 'p999_ms'),
+                 ('max ms', 'max_ms'), ('late %', 'late_pct'),
+                 ('unanswered %', 'unanswered_pct'), ('CPU % total', 'cpu_total_pct'))
+
+
+def run_floor(rates: Sequence[float], repeats: int, duration: float,
+              layouts: Sequence[str] = ('multi', 'single')) -> dict[str, Any]:
+    """Every rate x layout, ``repeats`` times round robin; runs and medians."""
+    from mre_control.bench_suite import stat
+    configs = [(r, lay) for r in rates for lay in layouts]
+    runs: dict[str, list[dict[str, Any]]] = {}
+    for rep in range(repeats):
+        for rate, layout in configs:
+            key = f'{rate:g} Hz {layout}-process floor'
+            rec = floor_run(layout, rate, duration)
+            rec['loadavg'] = os.getloadavg()
+            runs.setdefault(key, []).append(rec)
+            print(f'  floor {rep + 1}/{repeats} {key}: p50 {rec["p50_ms"]:.3g} ms, p99 '
+                  f'{rec["p99_ms"]:.3g} ms, CPU {rec["cpu_total_pct"]:.0f} %', flush=True)
+    summary = {key: {name: stat(r[name] for r in recs) for _, name in FLOOR_COLUMNS}
+               for key, recs in runs.items()}
+    return {'duration_s': duration, 'repeats': repeats, 'runs': runs, 'summary': summary}
+
+
+def format_floor(result: dict[str, Any]) -> str:
+    """The floor table (Markdown), medians (min-max) over the repeats."""
+    from mre_control.bench_suite import fmt_stat, markdown_table
+    rows = [[key, str(next(iter(s.values()))['n'] if s['p50_ms'] else 0)]
+            + [fmt_stat(s[name]) for _, name in FLOOR_COLUMNS]
+            for key, s in result['summary'].items()]
+    return markdown_table(['floor (echo nodes, no recorder)', 'n']
+                          + [h for h, _ in FLOOR_COLUMNS], rows)

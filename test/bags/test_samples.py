@@ -1,0 +1,111 @@
+"""mre_control.bag.samples: a run's samples lined up on the state stamps, from the
+monitor's store or streamed from the run's bag."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mre_control.bag import run_samples
+from mre_control.bag.samples import SampleStore, align_samples, bag_samples
+
+RATE = 1000.0
+DT_NS = 1_000_000
+T0 = 1_700_000_000_000_000_000
+
+
+def _state(store: SampleStore, k: int, xs: float = 0.0) -> None:
+    store.add('state', T0 + k * DT_NS, (xs, 0.1 * k, 0.0, 0.0, 0.0, 0.5))
+
+
+def test_align_puts_each_topic_on_its_sample_and_counts_what_is_missing():
+    store = SampleStore()
+    for k in (0, 1, 2, 4):              # sample 3 missed by the plant
+        _state(store, k, xs=float(k))
+    store.add('force', T0 + 2 * DT_NS, (20.0,))      # out of order on purpose
+    store.add('force', T0 + 0 * DT_NS, (0.5,))
+    store.add('current', T0 + 4 * DT_NS, (1.5,))
+    store.add('current', T0 + 9 * DT_NS, (3.0,))     # no such sample: ignored
+    cols, summary = align_samples(store, RATE)
+    assert cols['t'].tolist() == [0.0, 0.001, 0.002, 0.004]
+    assert cols['xs'].tolist() == [0.0, 1.0, 2.0, 4.0]
+    np.testing.assert_array_equal(cols['force_cmd'], [0.5, math.nan, 20.0, math.nan])
+    np.testing.assert_array_equal(cols['current'], [math.nan, math.nan, math.nan, 1.5])
+    assert summary['samples'] == 4 and summary['state_gaps'] == 1
+    assert summary['missing'] == {'accel': 4, 'truth': 4, 'hysteresis': 4, 'force': 2,
+                                  'current': 3, 'controller_state': 4}
+    assert summary['applied_current_max'] == 0.5
+
+
+def test_the_first_message_of_a_stamp_counts():
+    """A lockstep re-send repeats a sample; the watchdog's fail-safe current can share
+    the stamp of a command that came first: the first one is the sample's."""
+    store = SampleStore()
+    _state(store, 0, xs=1.0)
+    _state(store, 0, xs=99.0)
+    store.add('current', T0, (2.0,))
+    store.add('current', T0, (0.0,))
+    cols, summary = align_samples(store, RATE)
+    assert summary['samples'] == 1
+    assert cols['xs'].tolist() == [1.0] and cols['current'].tolist() == [2.0]
+
+
+def test_extend_keeps_the_first_stores_messages_first():
+    a, b = SampleStore(), SampleStore()
+    _state(a, 0, xs=1.0)
+    _state(b, 0, xs=2.0)
+    _state(b, 1, xs=3.0)
+    a.extend(b)
+    cols, _ = align_samples(a, RATE)
+    assert cols['xs'].tolist() == [1.0, 3.0]
+
+
+def test_an_empty_store_gives_no_samples():
+    cols, summary = align_samples(SampleStore(), RATE)
+    assert summary['samples'] == 0 and cols['t'].size == 0
+
+
+@pytest.fixture(scope='module')
+def golden(tmp_path_factory):
+    """An offline run written as a bag of the suite's topics, and its columns."""
+    from mre_control.bag.golden import write_run_bag
+    from mre_control.simulation import config_from_settings, simulate
+    bag = tmp_path_factory.mktemp('samples') / 'bag'
+    write_run_bag(bag, 'bump', 'proposed', duration=0.05, compression='none')
+    return bag, simulate(config_from_settings('bump', 'proposed', 0.05, RATE, [])).columns
+
+
+def test_bag_samples_give_the_runs_columns(golden):
+    from mre_control.simulation import COLUMNS
+    bag, expected = golden
+    cols, summary = align_samples(bag_samples(bag), RATE)
+    assert summary['samples'] == 50 and not any(summary['missing'].values())
+    for name in COLUMNS:
+        np.testing.assert_array_equal(cols[name], expected[name], err_msg=name)
+    # the current held over the period before each sample: the last sample's command
+    np.testing.assert_array_equal(cols['current_applied'][1:], expected['current'][:-1])
+
+
+def test_bag_samples_since_keeps_the_later_messages(golden):
+    bag, expected = golden                 # the golden bag logs at its stamps, from 0
+    cols, summary = align_samples(bag_samples(bag, since_ns=30 * DT_NS), RATE)
+    assert summary['samples'] == 20
+    np.testing.assert_array_equal(cols['xs'], expected['xs'][30:])
+    np.testing.assert_allclose(cols['t'], expected['t'][:20])   # t counts from the first
+
+
+def test_run_samples_reads_a_torn_bag_from_a_copy(tmp_path):
+    from mre_control.bag import scan_mcap
+    from mre_control.bag.golden import write_run_bag
+    from mre_control.bag.writer import mcap_files
+    bag = tmp_path / 'bag'
+    # 1.5 s: more than one MCAP chunk, so a torn file keeps complete ones
+    write_run_bag(bag, 'bump', 'proposed', duration=1.5, compression='none')
+    mcap = mcap_files(bag)[-1]
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[:int(len(data) * 0.8)])      # torn: no summary, no footer
+    before = mcap.read_bytes()
+    _, summary = align_samples(run_samples(bag), RATE)
+    assert 0 < summary['samples'] < 1500
+    assert mcap.read_bytes() == before and not scan_mcap(mcap).complete   # untouched
