@@ -6,8 +6,8 @@
   ros__parameters:
     # Control rate [Hz]: the plant's sample rate and the period of every discrete update (structural). (range [1.0, 100000.0]; read-only)
     rate_hz: 1000.0
-    # History depth of every topic [messages] (structural). (range [1, 1000]; read-only)
-    qos_depth: 10
+    # History depth of the publishers [messages]: a reliable writer keeps this many samples for a reader that fell behind (the recorder) (structural). (range [1, 100000]; read-only)
+    qos_depth: 100
     # Lockstep mode: the plant steps only when the current of the last sample has arrived. Stamps are then simulated time, so the nodes report no wall-clock latency (the plant reports the round trip) and the driver's watchdog is off (the plant's lockstep_timeout takes its place) (structural). (read-only)
     lockstep: false
     # History depth of the control path's subscriptions [messages]: the controller's /mre/state (and /mre/hysteresis), the driver's /mre/state and /mre/force_cmd, the plant's /mre/current_cmd. 1 keeps only the newest message, so a node that fell behind answers the newest sample instead of working through a queue of stale ones (a deeper queue only adds latency: see docs/benchmarks.md). Publishers and the recording side keep qos_depth (structural). (range [1, 1000]; read-only)
@@ -122,6 +122,8 @@ plant_simulator:
       i_max: 4.0
 hysteresis_observer:
   ros__parameters:
+    # History depth of the /mre/state subscription [messages]. The observer node is off the control path (the controller runs its own copy) and its estimate integrates every sample, so it queues samples rather than dropping them when it falls behind (structural). (range [1, 100000]; read-only)
+    input_depth: 1000
     # Correction gain c6 (31f) [N/m]: theta = -c6 S enters dPhi^/dt. (range [0.0, 1000000000.0])
     c6: 1.0
     # Observed state: z (Phi^ = (1-alpha(I)) k0(I) z^, default) or phi (21 as printed) (structural). (one of 'z', 'phi'; read-only)

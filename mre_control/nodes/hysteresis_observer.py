@@ -77,7 +77,8 @@ class HysteresisObserverNode(Node):
 
     def _subscribe(self) -> None:
         self.state_sub = self.create_subscription(
-            JointState, TOPICS['state'], self._on_state, sensor_qos(int(self.values['qos_depth'])))
+            JointState, TOPICS['state'], self._on_state,
+            sensor_qos(int(self.values['input_depth'])))
 
     def _on_set(self, params: Sequence[Parameter]) -> SetParametersResult:
         try:

@@ -19,8 +19,11 @@ from mre_control.core.params import PARAMETER_SETS, PlantParams
 from mre_control.simulation import SCENARIOS
 
 BIG = 1e9
-DEFAULT_DEPTH = 10
-"""History depth of every topic [messages]."""
+DEFAULT_DEPTH = 100
+"""History depth of the publishers [messages] (a reliable writer keeps this many samples
+for a reader that fell behind; 10 lost the recorder 10-20 % of the commands at 1 kHz)."""
+OBSERVER_INPUT_DEPTH = 1000
+"""Depth of the observer node's /mre/state subscription [messages]."""
 
 
 @dataclass(frozen=True)
@@ -133,8 +136,9 @@ def common_specs() -> list[ParamSpec]:
     return [
         _spec('rate_hz', 1000.0, 'Control rate [Hz]: the plant\'s sample rate and the '
               'period of every discrete update (structural).', 1.0, 1e5, read_only=True),
-        _spec('qos_depth', DEFAULT_DEPTH, 'History depth of every topic [messages] '
-              '(structural).', 1, 1000, read_only=True),
+        _spec('qos_depth', DEFAULT_DEPTH, 'History depth of the publishers [messages]: a '
+              'reliable writer keeps this many samples for a reader that fell behind (the '
+              'recorder) (structural).', 1, 100000, read_only=True),
         lockstep_spec(),
     ]
 
@@ -209,7 +213,12 @@ def observer_copy_specs() -> list[ParamSpec]:
 def observer_specs() -> list[ParamSpec]:
     """hysteresis_observer: every ObserverParams field and the nominal model."""
     base = ObserverParams()
-    out = common_specs() + input_specs()
+    out = common_specs() + input_specs() + [
+        _spec('input_depth', OBSERVER_INPUT_DEPTH, 'History depth of the /mre/state '
+              'subscription [messages]. The observer node is off the control path (the '
+              'controller runs its own copy) and its estimate integrates every sample, so '
+              'it queues samples rather than dropping them when it falls behind '
+              '(structural).', 1, 100000, read_only=True)]
     for f in fields(ObserverParams):
         text, lo, hi = _OBSERVER_FIELDS[f.name]
         value = getattr(base, f.name)

@@ -148,7 +148,11 @@ def test_timing_as_a_process(ros_context, executor, helpers, rate):
     schedule = (stamps - stamps[0]) / rate
     offset = (arrival - arrival[0] - schedule) / 1e6
     error_ms = offset - np.median(offset)
-    slope = np.polyfit(schedule, arrival - arrival[0], 1)[0]
+    # speed: the median slope over pairs half the run apart, which a stall of this
+    # process (tens of ms on a loaded machine) cannot bend as it does a least-squares fit
+    half = len(schedule) // 2
+    slope = float(np.median((arrival[half:2 * half] - arrival[:half])
+                            / (schedule[half:2 * half] - schedule[:half])))
     p50, p90, p99 = np.percentile(np.abs(error_ms), [50, 90, 99])
     print(f'\nreplay timing at rate {rate}: |arrival - schedule - median| p50 {p50:.3f} ms, '
           f'p90 {p90:.3f} ms, p99 {p99:.3f} ms, max {np.abs(error_ms).max():.3f} ms; '
