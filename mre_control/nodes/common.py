@@ -279,6 +279,19 @@ class StampMatcher:
             self.unmatched += 1
         return None
 
+    def give_up(self, i: int, stamp: int) -> Any:
+        """Stop waiting for the other input of ``stamp``: remove and return input ``i``'s
+        buffered value (None if absent) and count the stamp as matched, so older
+        buffered values are discarded and a late partner is reported as a repeat."""
+        value = self.buffers[i].pop(stamp, None)
+        if value is not None:
+            self.last = stamp
+            for buf in self.buffers:
+                for old in [s for s in buf if s < stamp]:
+                    del buf[old]
+                    self.unmatched += 1
+        return value
+
 
 # --- parameters -----------------------------------------------------------------------
 def descriptor(spec: ParamSpec) -> ParameterDescriptor:

@@ -6,6 +6,13 @@ by stamp, and publishes ``/mre/current_cmd`` (JointState ``mre_coil``, ``effort`
 I_k [A] in [0, i_max]) with the sample's stamp:
 ``I_k = inverse_current(u_k, x_k, v_k, nominal, i_max, i_prefer=I_{k-1})``.
 
+Real time: the control path keeps only the newest message (``control_depth``), so a
+driver that fell behind may never see state k: it has already seen a newer sample j > k
+when u_k arrives. It then answers u_k with the deflection and rate of sample j (counted
+as ``state_substituted``) instead of dropping the command: the current is applied from
+sample j on, where x_j, v_j are closer to the absorber's state than x_k, v_k. Lockstep
+always waits for the exact sample (the run must equal the offline loop).
+
 Safety (:class:`mre_control.core.safety.CurrentGuard`): every published current is
 clamped to [0, i_max] and, if ``slew_rate`` > 0, slew-limited (0, the default, leaves
 the inverse model's value untouched, so lockstep equals the offline loop exactly). The
@@ -97,6 +104,7 @@ class CurrentDriverNode(Node):
         self.matcher = StampMatcher()
         self.last_current: float | None = None
         self.newest_state: int | None = None     # stamp of the newest state sample [ns]
+        self._newest_xv: tuple[float, float] | None = None   # its deflection, rate
         self.guard: CurrentGuard | None = None    # made at the first sample (I_{-1})
         self._stopped = False
         self._origin_ns: int | None = None
@@ -225,12 +233,19 @@ class CurrentDriverNode(Node):
         if got is None:
             return
         stamp, sample = got
+        xv = (sample[0] - sample[2], sample[1] - sample[3])
         if self.newest_state is None or stamp > self.newest_state:
-            self.newest_state = stamp
+            self.newest_state, self._newest_xv = stamp, xv
         if self.guard is None:      # I_{-1}: what the plant holds at the start
             self.guard = CurrentGuard(self.settings.guard, sample[5], self._now(stamp))
             self.last_current = self.guard.current
-        self._put(0, stamp, (sample[0] - sample[2], sample[1] - sample[3]))
+        self._put(0, stamp, xv)
+
+    def _state_skipped(self, stamp: int) -> bool:
+        """Real time: the state of ``stamp`` cannot come any more (a newer one came:
+        the state arrives in order), so the command is answered with the newest."""
+        return (not self.lockstep and self.newest_state is not None
+                and self.newest_state > stamp and self.guard is not None)
 
     def _on_force(self, msg: WrenchStamped) -> None:
         u = msg.wrench.force.z
@@ -240,6 +255,10 @@ class CurrentDriverNode(Node):
 
     def _put(self, i: int, stamp: int, value: Any) -> None:
         got = self.matcher.put(i, stamp, value)
+        if got is None and i == 1 and self._state_skipped(stamp):
+            self.matcher.give_up(1, stamp)
+            self.stats.count('state_substituted')
+            got = (self._newest_xv, value)
         if got is None:
             return
         if got == 'repeat':

@@ -27,6 +27,18 @@ def test_stamp_matcher_pairs_by_stamp_in_any_order():
     assert m.unmatched == 5 and not m.buffers[0]     # the older ones are discarded
 
 
+def test_stamp_matcher_gives_up_waiting_for_a_partner():
+    from mre_control.nodes.common import StampMatcher
+    m = StampMatcher()
+    m.put(0, 5, 'a5')
+    assert m.put(1, 10, 'b10') is None
+    assert m.give_up(1, 10) == 'b10'             # answered without its partner
+    assert m.unmatched == 1 and not m.buffers[0] and not m.buffers[1]
+    assert m.put(0, 10, 'a10') == 'repeat' and m.put(1, 7, 'b7') == 'late'
+    assert m.give_up(1, 99) is None and m.last == 10    # nothing buffered: no change
+    assert m.put(0, 11, 'a11') is None and m.put(1, 11, 'b11') == ('a11', 'b11')
+
+
 def test_loop_stats_counts_gaps_and_latency():
     from mre_control.nodes.common import LoopStats
     s = LoopStats(1_000_000)

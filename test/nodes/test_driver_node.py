@@ -122,6 +122,38 @@ def test_watchdog_commands_the_failsafe_current_by_the_clock(ros, msgs):
     assert ros.spin_until(lambda: node.tripped, timeout=2.0) and node.guard.trips == 2
 
 
+@pytest.mark.parametrize('lockstep', [False, True])
+def test_a_command_whose_sample_was_skipped_uses_the_newest_state(ros, msgs, lockstep):
+    """Real time: the driver keeps only the newest state (control_depth 1), so when it
+    fell behind, u_k arrives after state k+1 replaced state k. It answers u_k with the
+    deflection and rate of k+1 rather than dropping the command; lockstep waits."""
+    from mre_control.core.inverse import inverse_current
+    from mre_control.core.params import PlantParams
+    from mre_control.nodes.common import stamp_to_ns
+    drv = _driver(ros, watchdog_timeout=10.0, lockstep=lockstep)
+    node, state_pub, force_pub, out = drv
+    first = _step(ros, msgs, drv, 0, SAMPLES[0], applied=1.25)
+    xs, vs, xu, vu, _ = SAMPLES[2]
+    state_pub.publish(msgs.state(T0 + 2 * DT_NS, xs, vs, xu, vu))   # sample 1's is lost
+    ros.spin_for(0.05)
+    u1 = SAMPLES[1][4]
+    force_pub.publish(msgs.wrench(T0 + DT_NS, u1))
+    got = ros.spin_until(lambda: len(out) > 1, timeout=0.3 if lockstep else 5.0)
+    if lockstep:
+        assert not got and node.stats.totals.get('state_substituted', 0) == 0
+        return
+    assert got and stamp_to_ns(out[-1].header.stamp) == T0 + DT_NS   # the command's sample
+    expected = inverse_current(u1, xs - xu, vs - vu, PlantParams(), 4.0, first.effort[0])
+    assert out[-1].effort[0] == expected
+    assert node.stats.totals['state_substituted'] == 1
+    # sample 2's own command still finds its state
+    msg = _step(ros, msgs, drv, 2, SAMPLES[2], send_force=True)
+    assert stamp_to_ns(msg.header.stamp) == T0 + 2 * DT_NS
+    assert msg.effort[0] == inverse_current(SAMPLES[2][4], xs - xu, vs - vu, PlantParams(),
+                                            4.0, expected)
+    assert node.stats.totals['state_substituted'] == 1
+
+
 def test_watchdog_waits_for_the_first_command(ros, msgs):
     """Not armed before the loop has started (the plant waits for its subscribers)."""
     drv = _driver(ros, watchdog_timeout=0.01)
