@@ -870,7 +870,8 @@ def format_soak(result: Mapping[str, Any]) -> str:
     rows = []
     for name, p in figs['processes'].items():
         k = p['rss_slope_second_half_mb_per_min']
-        note = ' (keeps the whole run in memory by design)' if name == MONITOR else ''
+        # (the monitor reads the bag after the run: its last sample includes that)
+        note = ' (then reads the run from the bag)' if name == MONITOR else ''
         rows.append([name, f'{p["rss_first_mb"]:.1f}', f'{p["rss_last_mb"]:.1f}',
                      f'{p["rss_peak_mb"]:.1f}', 'n/a' if k is None else f'{k:+.3f}',
                      f'{p["rss_trend"]}{note}',

@@ -6,8 +6,11 @@ The nodes of :data:`mre_control.suite.NODES` run as separate processes (or, with
 config/mre_control.yaml (or ``--params``), OVERRIDES the run's command-line settings,
 written into node sections of ``OUT/params_overrides.yaml`` (a ``-p`` override is a
 ``/**`` entry, which a node section of the params file would beat). A monitor node in
-this process collects every sample; at the end the run is written like `mre simulate`
-writes one (``timeseries.csv``, ``run.json``) and its metrics are printed.
+this process collects the nodes' /diagnostics; the samples come from the run's bag after
+the run (streamed, so the monitor adds no subscriber to the loop's topics), or from the
+monitor's own subscriptions with ``--no-record`` (and after a recorder died). At the end
+the run is written like `mre simulate` writes one (``timeseries.csv``, ``run.json``) and
+its metrics are printed.
 
 Reliability and isolation (docs/reliability.md): every run gets its own DDS domain id
 (``--domain-id``: ``$ROS_DOMAIN_ID`` if set, else a free id from :data:`AUTO_DOMAIN_IDS`
