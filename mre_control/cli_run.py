@@ -345,8 +345,9 @@ def run_command(args: argparse.Namespace) -> int:
     extra: list[tuple[str, list[str]]] = []
     bag = None                # recorded: the time series is read from it after the run
     if hook is not None and not args.no_record:
+        lockstep = bool(args.lockstep or effective_params([base])[PLANT]['lockstep'])
         extra = list(hook(bag=Path(args.bag) if args.bag else None, out=out,
-                          params_files=[base_path]) or [])
+                          params_files=[base_path], reliable=lockstep) or [])
         from mre_control.bag import default_bag
         bag = default_bag(Path(args.bag) if args.bag else None, out)
     overrides = build_overrides(args, base, extra_subscribers=len(extra),

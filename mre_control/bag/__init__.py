@@ -30,8 +30,8 @@ def default_bag(bag: Path | None, out: Path) -> Path:
     return Path(bag) if bag is not None else Path(out) / 'bag'
 
 
-def record_hook(bag: Path | None, out: Path, params_files: Sequence[Path] = ()
-                ) -> list[tuple[str, list[str]]]:
+def record_hook(bag: Path | None, out: Path, params_files: Sequence[Path] = (),
+                reliable: bool = False) -> list[tuple[str, list[str]]]:
     """The recorder process ``mre run`` starts with the suite: ``[(name, argv)]``.
 
     It records the suite's topics into ``bag``, subscribed before their publishers
@@ -40,7 +40,9 @@ def record_hook(bag: Path | None, out: Path, params_files: Sequence[Path] = ()
     ``<out>`` (timeseries.csv, run.json): a bag left there by an earlier run is replaced,
     so a report of ``<out>/bag`` is this run's (a re-run of ``make demo`` reported two
     runs merged). A bag given with ``--bag`` is never deleted: an existing one is
-    continued in a new file.
+    continued in a new file. ``reliable`` (a lockstep run, whose sensor topics are
+    reliable): every subscription reliable, so the bag (and timeseries.csv, read from
+    it) loses nothing however loaded the machine.
     """
     import shutil
 
@@ -57,6 +59,8 @@ def record_hook(bag: Path | None, out: Path, params_files: Sequence[Path] = ()
     argv = [sys.executable, '-m', 'mre_control.nodes.bag_recorder', '--ros-args',
             '-p', f'bag_path:={bag}', '-p', f'topics:=[{topics}]',
             '-p', 'custom_data:=[' + ','.join(json.dumps(c) for c in custom) + ']']
+    if reliable:
+        argv += ['-p', 'subscribe_reliable:=true']
     return [(RECORDER, argv)]
 
 

@@ -185,6 +185,10 @@ class BagRecorder(Node):
             ('subscribe_early', True, 'Subscribe to listed suite topics at start, before '
              'their publishers are discovered (sensor topics best effort, commands '
              'reliable).'),
+            ('subscribe_reliable', False, 'Make the early subscriptions reliable for '
+             'every topic: a lockstep run offers reliable sensor topics, and a reliable '
+             'reader then loses nothing on a loaded machine (a reliable reader does not '
+             'match a best-effort writer: real-time runs leave it off).'),
             ('discovery_period', 0.2, 'Look for new topics and publishers every ... [s].',
              (0.01, 60.0)),
             ('qos_depth', 1000, 'History depth of the recording subscriptions [messages].',
@@ -269,9 +273,10 @@ class BagRecorder(Node):
         depth = self.params['qos_depth']
         if early:
             offered = suite.TOPICS[name][1]
+            reliable = (offered['reliability'] == 'reliable'
+                        or self.params['subscribe_reliable'])
             qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                             reliability=(ReliabilityPolicy.RELIABLE
-                                          if offered['reliability'] == 'reliable'
+                             reliability=(ReliabilityPolicy.RELIABLE if reliable
                                           else ReliabilityPolicy.BEST_EFFORT),
                              durability=DurabilityPolicy.VOLATILE)
         else:

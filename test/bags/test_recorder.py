@@ -273,3 +273,22 @@ def test_a_rerun_replaces_the_default_bag_but_never_a_given_one(tmp_path):
     (given / 'bag_0.mcap').write_bytes(b'keep me')
     record_hook(given, out)
     assert (given / 'bag_0.mcap').read_bytes() == b'keep me'
+
+
+@pytest.mark.parametrize('reliable', [False, True])
+def test_early_subscriptions_follow_the_suites_offers_or_are_all_reliable(
+        ros_context, tmp_path, reliable):
+    """A lockstep run (record_hook(reliable=True)) offers reliable sensor topics: the
+    recorder then subscribes reliably to all of them (the bag is timeseries.csv's source);
+    a real-time run's best-effort sensor topics need best-effort readers."""
+    from mre_control.bag import record_hook, suite
+    rec = _recorder(ros_context, tmp_path / 'bag', topics=[suite.STATE, suite.FORCE],
+                    subscribe_reliable=reliable)
+    try:
+        assert rec.topics[suite.FORCE].reliable                 # a command: always
+        assert rec.topics[suite.STATE].reliable is reliable
+    finally:
+        rec.close()
+        rec.destroy_node()
+    [(_, argv)] = record_hook(None, tmp_path / 'out', reliable=reliable)
+    assert ('subscribe_reliable:=true' in argv) is reliable

@@ -66,12 +66,15 @@ def test_real_time_run_closes_the_loop(run_mre, tmp_path):
     assert passive > 0.1 and closed < passive, (passive, closed)
 
 
-@pytest.mark.parametrize('single', [False, True], ids=['processes', 'single-process'])
-def test_lockstep_run_equals_simulate(run_mre, tmp_path, single):
+@pytest.mark.parametrize('layout', [[], ['--single-process'], ['--no-record']],
+                         ids=['processes', 'single-process', 'unrecorded'])
+def test_lockstep_run_equals_simulate(run_mre, tmp_path, layout):
+    """timeseries.csv equals the offline loop: read from the bag (a recorded run) or
+    collected by the run monitor itself (--no-record)."""
     out = tmp_path / 'ls'
     args = ['run', '--lockstep', '--scenario', 'sine', '--duration', '0.5', '--out', str(out),
             '--quiet', '--set', 'k_sliding=20']
-    done = run_mre(*args, *(['--single-process'] if single else []))
+    done = run_mre(*args, *layout)
     assert done.returncode == 0, done.stdout + done.stderr
     doc, cols = _read(out)
     reference = simulate(config_from_settings('sine', duration=0.5, settings=['k_sliding=20']))
