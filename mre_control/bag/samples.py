@@ -18,7 +18,8 @@ from array import array
 import math
 import os
 from pathlib import Path
-from typing import Any, Iterable
+import struct
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -34,6 +35,11 @@ TOPIC_COLUMNS: dict[str, tuple[str, ...]] = {
     'controller_state': suite.CONTROLLER_STATE_NAMES,
 }
 """Store key -> the columns its messages carry (the order of :meth:`SampleStore.add`)."""
+
+_TYPES = {'state': suite.JOINT_STATE, 'accel': suite.IMU, 'truth': suite.JOINT_STATE,
+          'hysteresis': suite.WRENCH, 'force': suite.WRENCH, 'current': suite.JOINT_STATE,
+          'controller_state': suite.JOINT_STATE}
+"""Store key -> the message type the suite publishes on it."""
 
 BAG_TOPICS = {suite.STATE: 'state', suite.ACCEL: 'accel', suite.TRUTH: 'truth',
               suite.HYSTERESIS: 'hysteresis', suite.FORCE: 'force',
@@ -130,21 +136,106 @@ def align_samples(store: SampleStore, rate_hz: float) -> tuple[dict[str, np.ndar
     return cols, summary
 
 
+_STAMP = struct.Struct('<iI')      # header.stamp (sec, nanosec), after the encapsulation
+_F64 = struct.Struct('<d')
+_STAMP_AT = 4
+
+
+class FixedLayout:
+    """Messages of one fixed layout, read without a deserializer.
+
+    The suite's nodes publish each topic with the same names, frame id and array lengths
+    every sample, so its CDR bytes differ only in the stamp and the float64 values (the
+    bags hold exactly rosbags' serialization of them, checked). ``build(values)`` gives
+    the serialized message with its ``n`` float64 slots set to ``values`` and a zero
+    stamp; :meth:`read` compares every other byte with that template and returns
+    ``(stamp_ns, slot values)``, or None for a message of another layout (decode that one
+    the slow way). About 2 µs a message against 32 µs through rosbags.
+    """
+
+    def __init__(self, build: Callable[[Sequence[float]], bytes], n: int):
+        marks = [_F64.unpack(bytes([0xA5, i, 0x5A, 0xC3, 0x3C, 0x96, 0x69, 0x41]))[0]
+                 for i in range(n)]
+        data = build(marks)
+        offsets = []
+        for m in marks:
+            pattern = _F64.pack(m)
+            if data.count(pattern) != 1:
+                raise ValueError('a slot is not a float64 field of its own')
+            offsets.append(data.index(pattern))
+        order = sorted(range(n), key=offsets.__getitem__)
+        fmt, pos, fixed = '<', 0, [(0, _STAMP_AT)]
+        start = _STAMP_AT + _STAMP.size
+        for i in order:
+            fmt += f'{offsets[i] - pos}xd'
+            pos = offsets[i] + 8
+            if offsets[i] > start:
+                fixed.append((start, offsets[i]))
+            start = pos
+        if len(data) > start:
+            fixed.append((start, len(data)))
+        self.template = data
+        self.size = len(data)
+        self.fixed = [(a, b, data[a:b]) for a, b in fixed]
+        self._unpack = struct.Struct(fmt).unpack_from
+        self._rank = [order.index(i) for i in range(n)]
+
+    def read(self, data: bytes) -> tuple[int, list[float]] | None:
+        if len(data) != self.size:
+            return None
+        for a, b, want in self.fixed:
+            if data[a:b] != want:
+                return None
+        sec, nsec = _STAMP.unpack_from(data, _STAMP_AT)
+        got = self._unpack(data)
+        return sec * 1_000_000_000 + nsec, [got[r] for r in self._rank]
+
+
+def _suite_layouts() -> dict[str, tuple[FixedLayout, tuple[int, ...]]]:
+    """Store key -> the layout its node publishes, and which slots make the store's row."""
+    ser = suite.serialize
+
+    def joint(names, p=0, v=0, e=0):
+        return FixedLayout(lambda x: ser(suite.joint_state(0, names, x[:p], x[p:p + v],
+                                                           x[p + v:]), suite.JOINT_STATE),
+                           p + v + e)
+    wrench = FixedLayout(lambda x: ser(suite.wrench_z(0, x[0]), suite.WRENCH), 1)
+    n_cs = len(suite.CONTROLLER_STATE_NAMES)
+    return {
+        # (xs, vs, xu, vu, zr, current_applied) of position[0:3], velocity, effort[3]
+        'state': (joint(suite.STATE_NAMES, 4, 4, 4), (0, 4, 1, 5, 2, 11)),
+        'accel': (FixedLayout(lambda x: ser(suite.imu_z(0, x[0]), suite.IMU), 1), (0,)),
+        'truth': (joint(suite.TRUTH_NAMES, 2), (0, 1)),
+        'hysteresis': (wrench, (0,)),
+        'force': (wrench, (0,)),
+        'current': (joint(suite.COIL_NAMES, e=1), (0,)),
+        'controller_state': (joint(suite.CONTROLLER_STATE_NAMES, n_cs), tuple(range(n_cs))),
+    }
+
+
 def bag_samples(path: os.PathLike | str, since_ns: int = 0) -> SampleStore:
-    """The suite's topics of a bag, streamed (one message decoded at a time), keeping the
+    """The suite's topics of a bag, streamed (one message at a time), keeping the
     messages logged at or after ``since_ns`` [ns since epoch] (a bag continued over
-    several runs holds the earlier ones too)."""
+    several runs holds the earlier ones too). Messages of the nodes' own layout are read
+    with :class:`FixedLayout`; any other is deserialized and read by joint name."""
     from rosbags.highlevel import AnyReader
 
     from .schemas import typestore
     store = SampleStore()
+    layouts = _suite_layouts()
     with AnyReader([Path(path)], default_typestore=typestore()) as reader:
         conns = [c for c in reader.connections if c.topic in BAG_TOPICS]
         for conn, log_ns, data in reader.messages(connections=conns):
             if log_ns < since_ns:
                 continue
-            msg = reader.deserialize(data, conn.msgtype)
             key = BAG_TOPICS[conn.topic]
+            layout, picks = layouts[key]
+            fast = layout.read(data) if conn.msgtype == _TYPES[key] else None
+            if fast is not None:
+                stamp, slots = fast
+                store.add(key, stamp, [slots[i] for i in picks])
+                continue
+            msg = reader.deserialize(data, conn.msgtype)
             values = suite.decode_columns(conn.topic, msg)
             names = TOPIC_COLUMNS[key]
             row = [values.get(_BAG_NAMES.get(n, n)) for n in names]

@@ -109,3 +109,51 @@ def test_run_samples_reads_a_torn_bag_from_a_copy(tmp_path):
     _, summary = align_samples(run_samples(bag), RATE)
     assert 0 < summary['samples'] < 1500
     assert mcap.read_bytes() == before and not scan_mcap(mcap).complete   # untouched
+
+
+def test_fixed_layout_reads_the_nodes_messages_and_refuses_others():
+    from mre_control.bag import suite
+    from mre_control.bag.samples import FixedLayout
+    names = suite.STATE_NAMES
+
+    def state(stamp, names=names, p=(0.1, 0.2, 0.3, 0.0), v=(1.0, 2.0, 3.0, 0.0),
+              e=(0.0, 0.0, 0.0, 2.5)):
+        return suite.serialize(suite.joint_state(stamp, names, p, v, e), suite.JOINT_STATE)
+    layout = FixedLayout(lambda x: suite.serialize(
+        suite.joint_state(0, names, x[:4], x[4:8], x[8:]), suite.JOINT_STATE), 12)
+    stamp, values = layout.read(state(T0 + 7))
+    assert stamp == T0 + 7
+    assert values == [0.1, 0.2, 0.3, 0.0, 1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 0.0, 2.5]
+    # another joint order, another name, another array length: not this layout
+    assert layout.read(state(T0, names=('unsprung', 'sprung', 'road', 'mre_coil'))) is None
+    assert layout.read(state(T0, names=('sprung', 'unsprung', 'road', 'coil'))) is None
+    assert layout.read(state(T0, e=(0.0, 0.0, 0.0))) is None
+    imu = FixedLayout(lambda x: suite.serialize(suite.imu_z(0, x[0]), suite.IMU), 1)
+    msg = suite.imu_z(T0, -9.5)
+    assert imu.read(suite.serialize(msg, suite.IMU)) == (T0, [-9.5])
+    msg.orientation.w = 0.5                     # a field outside the slots differs
+    assert imu.read(suite.serialize(msg, suite.IMU)) is None
+
+
+def test_bag_samples_of_another_joint_order_read_by_name(tmp_path):
+    """A state message that is not the plant's own layout (joints reordered by another
+    tool) is decoded by name, the slow way, with the same values."""
+    from mre_control.bag import suite
+    from mre_control.bag.writer import BagWriter
+    bag = tmp_path / 'bag'
+    w = BagWriter(bag, flush_interval=0.0)
+    w.add_topic(suite.STATE, suite.JOINT_STATE)
+    w.add_topic(suite.FORCE, suite.WRENCH)
+    for k in range(3):
+        msg = suite.joint_state(T0 + k * DT_NS, ('road', 'unsprung', 'mre_coil', 'sprung'),
+                                [0.3, 0.2, 0.0, float(k)], [0.0, 2.0, 0.0, 1.0],
+                                [0.0, 0.0, 1.5, 0.0])
+        w.write(suite.STATE, suite.serialize(msg, suite.JOINT_STATE), T0 + k * DT_NS)
+        w.write(suite.FORCE, suite.serialize(suite.wrench_z(T0 + k * DT_NS, 10.0 + k),
+                                             suite.WRENCH), T0 + k * DT_NS)
+    w.close()
+    cols, summary = align_samples(bag_samples(bag), RATE)
+    assert summary['samples'] == 3
+    assert cols['xs'].tolist() == [0.0, 1.0, 2.0] and cols['vs'].tolist() == [1.0] * 3
+    assert cols['zr'].tolist() == [0.3] * 3 and cols['current_applied'].tolist() == [1.5] * 3
+    assert cols['force_cmd'].tolist() == [10.0, 11.0, 12.0]
