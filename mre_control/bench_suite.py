@@ -251,8 +251,9 @@ class TreeSampler:
                             self._root_cmdline = p.cmdline()
                         else:
                             cmdline = p.cmdline()
-                            if cmdline == self._root_cmdline:
-                                continue          # forked, not yet exec'd: not named yet
+                            if not cmdline or cmdline == self._root_cmdline:
+                                continue          # forked, not yet exec'd (or its argv
+                                #                   unreadable for a moment): not named yet
                             name = self.name_of(cmdline)
                         rec = self.records[key] = ProcRecord(name, p.pid)
                     ct = p.cpu_times()

@@ -325,3 +325,43 @@ def test_floor_single_process_closes_its_loop(ros_env):
     s = bf.floor_run('single', 1000.0, 0.5)
     assert s['published'] > 100
     assert s['unanswered_pct'] < 100.0 and s['p50_ms'] > 0.0
+
+
+def test_tree_sampler_names_a_process_only_once_its_command_line_is_readable():
+    """A child seen while its argv reads empty (exec in progress) is named at the next
+    sample, not recorded as '?' (a '?' column appeared in a bench table)."""
+    import os
+    from types import SimpleNamespace
+    sampler = bs.TreeSampler(os.getpid())
+    argv = [[], ['/v/bin/python', '-m', 'mre_control.nodes.current_driver']]
+
+    class Child:
+        pid = 999999
+
+        def oneshot(self):
+            import contextlib
+            return contextlib.nullcontext()
+
+        def create_time(self):
+            return 1.0
+
+        def cmdline(self):
+            return argv[0]
+
+        def cpu_times(self):
+            return SimpleNamespace(user=1.0, system=0.5)
+
+        def memory_info(self):
+            return SimpleNamespace(rss=1000)
+
+    root = sampler.root
+    sampler.root = SimpleNamespace(pid=root.pid, children=lambda recursive: [Child()],
+                                   oneshot=root.oneshot, create_time=root.create_time,
+                                   cmdline=root.cmdline, cpu_times=root.cpu_times,
+                                   memory_info=root.memory_info)
+    sampler.sample()
+    assert {r.name for r in sampler.records.values()} == {bs.MONITOR}
+    argv.pop(0)
+    sampler.sample()
+    names = {r.name for r in sampler.records.values()}
+    assert names == {bs.MONITOR, 'current_driver'}
