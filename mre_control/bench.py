@@ -132,9 +132,9 @@ def run_bench(out: Path, repeats: int | None = 5, *, offline_part: bool = True,
     if offline_part:
         result['offline'] = offline(reps)
         print_offline(result['offline'])
+    duration = float(suite_duration or preset['suite_duration'])
     if floor_part:
         from mre_control import bench_floor as bf
-        duration = float(suite_duration or preset['suite_duration'])
         rates_f = rates or (1000.0,)
         print(f'floor: {len(rates_f)} rate(s) x multi/single process x {reps} repeats, '
               f'{duration:g} s each')
@@ -143,7 +143,6 @@ def run_bench(out: Path, repeats: int | None = 5, *, offline_part: bool = True,
     if suite_part:
         from mre_control import bench_suite as bs
         configs = bs.matrix(rates or preset['rates'], executors or bs.EXECUTORS)
-        duration = float(suite_duration or preset['suite_duration'])
         print(f'suite: {len(configs)} configurations x {reps} repeats, {duration:g} s each, '
               'round robin')
         suite = bs.run_suite(configs, reps, duration, runs_dir)

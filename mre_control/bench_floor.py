@@ -249,17 +249,16 @@ FLOOR_COLUMNS = (('p50 ms', 'p50_ms'), ('p99 ms', 'p99_ms'), ('p99.9 ms', 'p999_
 def run_floor(rates: Sequence[float], repeats: int, duration: float,
               layouts: Sequence[str] = ('multi', 'single')) -> dict[str, Any]:
     """Every rate x layout, ``repeats`` times round robin; runs and medians."""
-    from mre_control.bench_suite import stat
-    configs = [(r, lay) for r in rates for lay in layouts]
+    from mre_control.bench_suite import schedule, stat
     runs: dict[str, list[dict[str, Any]]] = {}
-    for rep in range(repeats):
-        for rate, layout in configs:
-            key = f'{rate:g} Hz {layout}-process floor'
-            rec = floor_run(layout, rate, duration)
-            rec['loadavg'] = os.getloadavg()
-            runs.setdefault(key, []).append(rec)
-            print(f'  floor {rep + 1}/{repeats} {key}: p50 {rec["p50_ms"]:.3g} ms, p99 '
-                  f'{rec["p99_ms"]:.3g} ms, CPU {rec["cpu_total_pct"]:.0f} %', flush=True)
+    for rep, (rate, layout) in schedule([(r, lay) for r in rates for lay in layouts],
+                                        repeats):
+        key = f'{rate:g} Hz {layout}-process floor'
+        rec = floor_run(layout, rate, duration)
+        rec['loadavg'] = os.getloadavg()
+        runs.setdefault(key, []).append(rec)
+        print(f'  floor {rep + 1}/{repeats} {key}: p50 {rec["p50_ms"]:.3g} ms, p99 '
+              f'{rec["p99_ms"]:.3g} ms, CPU {rec["cpu_total_pct"]:.0f} %', flush=True)
     summary = {key: {name: stat(r[name] for r in recs) for _, name in FLOOR_COLUMNS}
                for key, recs in runs.items()}
     return {'duration_s': duration, 'repeats': repeats, 'runs': runs, 'summary': summary}
@@ -268,7 +267,7 @@ def run_floor(rates: Sequence[float], repeats: int, duration: float,
 def format_floor(result: dict[str, Any]) -> str:
     """The floor table (Markdown), medians (min-max) over the repeats."""
     from mre_control.bench_suite import fmt_stat, markdown_table
-    rows = [[key, str(next(iter(s.values()))['n'] if s['p50_ms'] else 0)]
+    rows = [[key, str(s['p50_ms']['n'] if s['p50_ms'] else 0)]
             + [fmt_stat(s[name]) for _, name in FLOOR_COLUMNS]
             for key, s in result['summary'].items()]
     return markdown_table(['floor (echo nodes, no recorder)', 'n']

@@ -27,7 +27,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence, TypeVar
 
 RATES = (500.0, 1000.0, 2000.0)
 """Control rates of the matrix [Hz]."""
@@ -110,7 +110,11 @@ def _runs_base(runs_dir: Path | None, prefix: str) -> tuple[Path, str | None]:
     return base, None
 
 
-def schedule(configs: Sequence[SuiteConfig], repeats: int) -> list[tuple[int, SuiteConfig]]:
+C = TypeVar('C')
+"""A configuration of a round robin (the suite's, or the floor's)."""
+
+
+def schedule(configs: Sequence[C], repeats: int) -> list[tuple[int, C]]:
     """Round robin: every configuration once, then again, ``repeats`` times, so a slow
     drift of the machine's load hits every configuration alike."""
     return [(r, c) for r in range(repeats) for c in configs]

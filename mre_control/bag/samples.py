@@ -26,7 +26,7 @@ import numpy as np
 from . import suite
 
 TOPIC_COLUMNS: dict[str, tuple[str, ...]] = {
-    'state': ('xs', 'vs', 'xu', 'vu', 'zr', 'current_applied'),
+    'state': ('xs', 'vs', 'xu', 'vu', 'zr', 'applied_current'),
     'accel': ('acc_s',),
     'truth': suite.TRUTH_NAMES,
     'hysteresis': ('phi_hat',),
@@ -36,17 +36,13 @@ TOPIC_COLUMNS: dict[str, tuple[str, ...]] = {
 }
 """Store key -> the columns its messages carry (the order of :meth:`SampleStore.add`)."""
 
-_TYPES = {'state': suite.JOINT_STATE, 'accel': suite.IMU, 'truth': suite.JOINT_STATE,
-          'hysteresis': suite.WRENCH, 'force': suite.WRENCH, 'current': suite.JOINT_STATE,
-          'controller_state': suite.JOINT_STATE}
-"""Store key -> the message type the suite publishes on it."""
-
 BAG_TOPICS = {suite.STATE: 'state', suite.ACCEL: 'accel', suite.TRUTH: 'truth',
               suite.HYSTERESIS: 'hysteresis', suite.FORCE: 'force',
               suite.CURRENT: 'current', suite.CONTROLLER_STATE: 'controller_state'}
 """Bag topic -> store key."""
 
-_BAG_NAMES = {'current_applied': 'applied_current'}   # decode_columns' name for it
+_TYPES = {key: suite.TOPICS[topic][0] for topic, key in BAG_TOPICS.items()}
+"""Store key -> the message type the suite publishes on it."""
 
 
 class TopicSamples:
@@ -98,7 +94,7 @@ class SampleStore:
 
 def align_samples(store: SampleStore, rate_hz: float) -> tuple[dict[str, np.ndarray],
                                                                dict[str, Any]]:
-    """``simulation.COLUMNS`` (plus ``current_applied``, the current the plant held over
+    """``simulation.COLUMNS`` (plus ``applied_current``, the current the plant held over
     the period before each sample) with one row per distinct state stamp, ``t = k dt``
     with k counted from the first state sample; the first message of each stamp counts
     (a lockstep re-send repeats it). Returns ``(columns, summary)``: samples, gaps in the
@@ -111,16 +107,16 @@ def align_samples(store: SampleStore, rate_hz: float) -> tuple[dict[str, np.ndar
                               return_index=True)
     n = int(stamps.size)
     cols = {c: np.full(n, math.nan) for c in COLUMNS}
-    cols['current_applied'] = np.full(n, math.nan)
+    cols['applied_current'] = np.full(n, math.nan)
     t0 = int(stamps[0]) if n else 0
     cols['t'] = np.rint((stamps - t0) / dt_ns) * dt
     missing = {}
     for key, topic in store.topics.items():
-        got = np.frombuffer(topic.stamps, dtype=np.int64)
-        uniq, idx = np.unique(got, return_index=True)
         if key == 'state':
             rows, src = np.arange(n), first
         else:
+            uniq, idx = np.unique(np.frombuffer(topic.stamps, dtype=np.int64),
+                                  return_index=True)
             pos = np.minimum(np.searchsorted(uniq, stamps), max(uniq.size - 1, 0))
             hit = (uniq[pos] == stamps) if uniq.size else np.zeros(n, dtype=bool)
             rows, src = np.nonzero(hit)[0], idx[pos[hit]]
@@ -129,7 +125,7 @@ def align_samples(store: SampleStore, rate_hz: float) -> tuple[dict[str, np.ndar
             if name in cols and rows.size:
                 cols[name][rows] = np.frombuffer(values, dtype=np.float64)[src]
     gaps = int(round((int(stamps[-1]) - t0) / dt_ns)) + 1 - n if n else 0
-    a = cols['current_applied']
+    a = cols['applied_current']
     summary = {'samples': n, 'state_gaps': gaps, 'missing': missing,
                'applied_current_max': float(a.max()) if n else math.nan,
                'applied_current_rms': float(np.sqrt(np.mean(a * a))) if n else math.nan}
@@ -150,7 +146,8 @@ class FixedLayout:
     the serialized message with its ``n`` float64 slots set to ``values`` and a zero
     stamp; :meth:`read` compares every other byte with that template and returns
     ``(stamp_ns, slot values)``, or None for a message of another layout (decode that one
-    the slow way). About 2 µs a message against 32 µs through rosbags.
+    the slow way). Reading a bag this way took 9.7 µs a message, rosbags' reader
+    included, against 32 µs through its deserializer (docs/benchmarks.md).
     """
 
     def __init__(self, build: Callable[[Sequence[float]], bytes], n: int):
@@ -202,7 +199,7 @@ def _suite_layouts() -> dict[str, tuple[FixedLayout, tuple[int, ...]]]:
     wrench = FixedLayout(lambda x: ser(suite.wrench_z(0, x[0]), suite.WRENCH), 1)
     n_cs = len(suite.CONTROLLER_STATE_NAMES)
     return {
-        # (xs, vs, xu, vu, zr, current_applied) of position[0:3], velocity, effort[3]
+        # (xs, vs, xu, vu, zr, applied_current) of position[0:3], velocity, effort[3]
         'state': (joint(suite.STATE_NAMES, 4, 4, 4), (0, 4, 1, 5, 2, 11)),
         'accel': (FixedLayout(lambda x: ser(suite.imu_z(0, x[0]), suite.IMU), 1), (0,)),
         'truth': (joint(suite.TRUTH_NAMES, 2), (0, 1)),
@@ -238,10 +235,9 @@ def bag_samples(path: os.PathLike | str, since_ns: int = 0) -> SampleStore:
             msg = reader.deserialize(data, conn.msgtype)
             values = suite.decode_columns(conn.topic, msg)
             names = TOPIC_COLUMNS[key]
-            row = [values.get(_BAG_NAMES.get(n, n)) for n in names]
+            row = [values.get(n) for n in names]
             if any(v is None for v in row):
                 continue          # malformed for the suite: as the monitor, skip it
-            stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-            store.add(key, stamp, row)
+            store.add(key, suite.stamp_ns(msg), row)
     return store
 

@@ -267,11 +267,7 @@ class StampMatcher:
         mine, other = self.buffers[i], self.buffers[1 - i]
         if stamp in other:
             pair = (value, other.pop(stamp)) if i == 0 else (other.pop(stamp), value)
-            self.last = stamp
-            for buf in self.buffers:
-                for old in [s for s in buf if s < stamp]:
-                    del buf[old]
-                    self.unmatched += 1
+            self._matched(stamp)
             return pair
         mine[stamp] = value
         if len(mine) > self.size:
@@ -285,12 +281,16 @@ class StampMatcher:
         buffered values are discarded and a late partner is reported as a repeat."""
         value = self.buffers[i].pop(stamp, None)
         if value is not None:
-            self.last = stamp
-            for buf in self.buffers:
-                for old in [s for s in buf if s < stamp]:
-                    del buf[old]
-                    self.unmatched += 1
+            self._matched(stamp)
         return value
+
+    def _matched(self, stamp: int) -> None:
+        """``stamp`` is answered: discard (and count) the buffered values before it."""
+        self.last = stamp
+        for buf in self.buffers:
+            for old in [s for s in buf if s < stamp]:
+                del buf[old]
+                self.unmatched += 1
 
 
 # --- parameters -----------------------------------------------------------------------

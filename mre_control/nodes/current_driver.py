@@ -245,7 +245,7 @@ class CurrentDriverNode(Node):
         """Real time: the state of ``stamp`` cannot come any more (a newer one came:
         the state arrives in order), so the command is answered with the newest."""
         return (not self.lockstep and self.newest_state is not None
-                and self.newest_state > stamp and self.guard is not None)
+                and self.newest_state > stamp)
 
     def _on_force(self, msg: WrenchStamped) -> None:
         u = msg.wrench.force.z

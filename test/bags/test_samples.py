@@ -84,7 +84,7 @@ def test_bag_samples_give_the_runs_columns(golden):
     for name in COLUMNS:
         np.testing.assert_array_equal(cols[name], expected[name], err_msg=name)
     # the current held over the period before each sample: the last sample's command
-    np.testing.assert_array_equal(cols['current_applied'][1:], expected['current'][:-1])
+    np.testing.assert_array_equal(cols['applied_current'][1:], expected['current'][:-1])
 
 
 def test_bag_samples_since_keeps_the_later_messages(golden):
@@ -155,5 +155,5 @@ def test_bag_samples_of_another_joint_order_read_by_name(tmp_path):
     cols, summary = align_samples(bag_samples(bag), RATE)
     assert summary['samples'] == 3
     assert cols['xs'].tolist() == [0.0, 1.0, 2.0] and cols['vs'].tolist() == [1.0] * 3
-    assert cols['zr'].tolist() == [0.3] * 3 and cols['current_applied'].tolist() == [1.5] * 3
+    assert cols['zr'].tolist() == [0.3] * 3 and cols['applied_current'].tolist() == [1.5] * 3
     assert cols['force_cmd'].tolist() == [10.0, 11.0, 12.0]
