@@ -101,13 +101,13 @@ the watchdog's currents are told from computed ones by value (both carry sample 
 the default, 0 A, is also what the inverse model commands for a small force)."""
 RESPAWN_DELAY = 2.0          # [s]
 WATCHDOG_SLACK = 0.050
-"""Scheduling slack on top of the watchdog's own bound [s]. The bound is measured between
-two recorder log times (the last force command, the first fail-safe current), so it
-holds the watchdog timeout, one check period (timeout/2: the trip is seen at the next
-check) and two DDS hops plus the timer's wake-up on a 2-core machine shared with other
-test runs: the loop's latency p99 measured 11-15 ms with 4 processes (and max ~50 ms
-while another test started its processes). A watchdog that did not work would leave the
-last current on until the controller is back: >= the respawn delay, 2 s."""
+"""Scheduling slack on top of the watchdog's own bound [s]. The bound is measured from
+the kill to the first plant sample that held the fail-safe current, so it holds the
+watchdog timeout, one check period (timeout/2: the trip is seen at the next check), the
+hop to the plant and its next tick on a 2-core machine shared with other test runs: the
+loop's latency p99 measured 11-15 ms with 4 processes (and max ~50 ms while another test
+started its processes). A watchdog that did not work would leave the last current on
+until the controller is back: >= the respawn delay, 2 s."""
 
 
 def test_controller_kill_9_failsafe_respawn_and_the_loop_closes_again(start_mre, ros_client,
@@ -155,76 +155,86 @@ def test_controller_kill_9_failsafe_respawn_and_the_loop_closes_again(start_mre,
 
 def check_controller_outage(bag: Path, kill_ns: int) -> None:
     """What the bag of a run whose controller was killed at ``kill_ns`` (wall clock) and
-    restarted must show, from the recorder's log times."""
+    restarted must show, in the plant's samples: their stamps (scheduled wall-clock
+    times) and the current the plant held over each period (``effort[3]`` of /mre/state).
+    Hold times are counted in samples, as the simulated coil lived them: the plant and
+    the recorder each stall now and then on this machine (0.34 s when a node starts,
+    1.0 s when one is killed: in about 1 of 7 runs, with either DDS transport; see
+    docs/reliability.md), which moves the recorder's log times and skips plant samples,
+    but cannot make a late fail-safe current look early in the plant's own samples."""
     data = read_bag(bag, topics=[topics.STATE, topics.FORCE, topics.CURRENT])
     state, force, current = (data[t] for t in (topics.STATE, topics.FORCE, topics.CURRENT))
-    state_stamps = set(state.stamps_ns.tolist())
-    force_stamps = set(force.stamps_ns.tolist())
-    # Force commands before the kill come from samples stamped before it; the new
-    # controller's from samples after its start (>= the respawn delay later).
+    stamps = state.stamps_ns
+    held = np.array([m.effort[3] for m in state.messages])
+    held_safe = held == FAILSAFE_CURRENT
+    # Force commands before the kill answer samples stamped before it; the new
+    # controller's answer samples after its start (>= the respawn delay later).
     before = force.stamps_ns <= kill_ns
     assert before.sum() >= 400 and (~before).sum() >= 500, (before.sum(), (~before).sum())
-    t_last = force.log_ns[before].max()            # the last command reaching the recorder
-    effort = np.array([m.effort[0] for m in current.messages])
-    # Computed currents (from force commands) and the watchdog's both carry sample
-    # stamps; they differ by value (FAILSAFE_CURRENT).
-    from_sample = effort != FAILSAFE_CURRENT
-    # The loop is back at the first current computed from a new command (the driver may
-    # see the new controller's commands before the recorder does).
-    new_sample = from_sample & (current.stamps_ns > kill_ns)
-    t_back = min(force.log_ns[~before].min(), current.log_ns[new_sample].min())
-    assert t_back - t_last > RESPAWN_DELAY * 1e9   # at least the respawn delay
+    t_new = force.stamps_ns[~before].min()        # the first sample the new one answered
+    assert t_new - kill_ns > RESPAWN_DELAY * 1e9
+    # The loop is back at the first sample after that which held a computed current.
+    back = (stamps >= t_new) & ~held_safe
+    assert back.any(), 'the plant never held a current computed by the new controller'
+    t_back = stamps[back].min()
 
-    # 1. The driver's watchdog: the fail-safe current (answering no force command)
-    #    within the watchdog timeout + one check period + slack.
-    tripped = (current.log_ns > t_last) & ~from_sample & (effort == FAILSAFE_CURRENT)
-    assert tripped.any(), 'no fail-safe current after the controller died'
-    t_safe = current.log_ns[tripped].min()
+    # 1. The driver's watchdog: the plant holds the fail-safe current within the
+    #    watchdog timeout + one check period + slack of the controller's death.
+    safe = (stamps > kill_ns) & held_safe
+    assert safe.any(), 'the plant never held the fail-safe current after the kill'
+    i_kill, i_safe = np.searchsorted(stamps, kill_ns, 'right'), np.flatnonzero(safe)[0]
+    t_safe = stamps[i_safe]
+    held_s = (i_safe - i_kill) * DT_NS / 1e9      # samples that held the old current
     bound = WATCHDOG_TIMEOUT * 1.5 + WATCHDOG_SLACK
-    print(f'fail-safe {(t_safe - t_last) / 1e6:.2f} ms after the last force command')
-    assert (t_safe - t_last) / 1e9 <= bound, ((t_safe - t_last) / 1e6, bound)
-    # ... and it holds: every current from then until the loop is back is the fail-safe
-    # one, published again at every watchdog check (not just once), except answers to
-    # commands the dead controller had sent that reached the driver late (the driver's
-    # reader lagging the recorder's on a loaded machine): after the last of them the
-    # fail-safe current is back within the same bound.
-    outage = (current.log_ns >= t_safe) & (current.log_ns < t_back)
-    late = outage & from_sample
-    assert np.all(current.stamps_ns[late] <= kill_ns), np.unique(effort[late])
-    assert np.all(np.isin(current.stamps_ns[late], list(force_stamps)))
-    if late.any():
-        t_late = current.log_ns[late].max()
-        again = outage & (current.log_ns > t_late) & (effort == FAILSAFE_CURRENT)
-        assert again.any(), 'no fail-safe current after the late answers'
-        assert (current.log_ns[again].min() - t_late) / 1e9 <= bound
-        print(f'{late.sum()} late answers to the dead controller\'s commands')
+    print(f'the old current held for {i_safe - i_kill} plant samples after the kill, '
+          f'then the fail-safe one ({(t_safe - kill_ns) / 1e6:.2f} ms by the stamps)')
+    assert held_s <= bound, (held_s, bound)
+    # ... and it holds until the loop is back, except answers to commands the dead
+    # controller had sent that reached the driver late (its reader lagging on a loaded
+    # machine): each such stretch ends within the same bound (the watchdog trips again).
+    outage = (stamps >= t_safe) & (stamps < t_back)
+    computed = outage & ~held_safe
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], computed.astype(np.int8), [0]))))
+    spans = (edges[1::2] - edges[::2]) * DT_NS / 1e9
+    assert np.all(spans <= bound), (spans, bound)
+    # Those late answers are currents for samples from before the kill: no current
+    # computed from a force command carries a stamp between the kill and the new start.
+    effort = np.array([m.effort[0] for m in current.messages])
+    from_sample = effort != FAILSAFE_CURRENT
+    late = from_sample & (current.stamps_ns > kill_ns) & (current.stamps_ns < t_new)
+    assert not late.any(), (current.stamps_ns[late] - kill_ns) / 1e6
+    print(f'{edges.size // 2} stretch(es) of late answers to the dead controller\'s '
+          'commands')
+    # The fail-safe current is published again at every watchdog check, not just once
+    # (its stamp: the newest state sample the driver saw).
     outage_s = (t_back - t_safe) / 1e9
-    assert outage.sum() >= 0.5 * outage_s / (WATCHDOG_TIMEOUT / 2), outage.sum()
+    republished = (effort == FAILSAFE_CURRENT) & (current.stamps_ns >= t_safe - DT_NS) & \
+        (current.stamps_ns < t_back)
+    assert republished.sum() >= 0.5 * outage_s / (WATCHDOG_TIMEOUT / 2), republished.sum()
 
-    # 2. The plant kept running: state samples arrive through the outage as before it.
-    #    A plant that waited for the controller would show one gap as long as the
-    #    outage (>= RESPAWN_DELAY) and no samples in it. The bounds allow for the stalls
-    #    of the state stream seen on this shared 2-core machine: up to 0.4 s in normal
-    #    running; during an outage once 1.02 s (load average 9) and once 1.0 s + 2.0 s
-    #    in 3.8 s (fresh-clone suite, 197 of 849 Hz: cause not found; 3 runs alone
-    #    right after showed at most 48 ms).
-    gaps = np.diff(state.log_ns) / 1e9
-    mid = state.log_ns[1:]
-    in_outage = (mid > t_last) & (mid <= t_back)
-    normal = (mid > t_last - 1e9) & (mid <= t_last)
-    outage_rate = in_outage.sum() / ((t_back - t_last) / 1e9)
+    # 2. The plant kept running: its samples go on through the outage as before it. A
+    #    plant that waited for the controller would show one gap as long as the outage
+    #    (>= RESPAWN_DELAY) and no samples in it. The bounds allow for stalls of the
+    #    plant seen on this shared 2-core machine (1.0 s, once 1.0 s + 2.0 s, with Fast
+    #    DDS's shared-memory transport; see docs/reliability.md).
+    gaps = np.diff(stamps) / 1e9
+    mid = stamps[1:]
+    in_outage = (mid > kill_ns) & (mid <= t_back)
+    normal = (mid > kill_ns - 1e9) & (mid <= kill_ns)
+    outage_rate = in_outage.sum() / ((t_back - kill_ns) / 1e9)
     normal_rate = normal.sum() / 1.0
     print(f'outage {outage_s:.2f} s; state gaps max {gaps[in_outage].max() * 1e3:.1f} ms '
           f'(before: {gaps[normal].max() * 1e3:.1f} ms); state rate {outage_rate:.0f} Hz '
           f'(before: {normal_rate:.0f} Hz)')
-    assert gaps[in_outage].max() < 0.9 * (t_back - t_last) / 1e9
-    assert outage_rate >= 0.1 * normal_rate      # measured 0.64 at load 5, 0.23 once
+    assert gaps[in_outage].max() < 0.9 * (t_back - kill_ns) / 1e9
+    assert outage_rate >= 0.1 * normal_rate
 
     # 3. The loop closes again: force commands resume and the driver computes currents
     #    from them (current stamps equal state and force stamps again).
+    new_sample = from_sample & (current.stamps_ns >= t_new)
     resumed_force = set(force.stamps_ns[~before].tolist())
     resumed_current = set(current.stamps_ns[new_sample].tolist())
-    matched = resumed_force & resumed_current & state_stamps
+    matched = resumed_force & resumed_current & set(stamps.tolist())
     print(f'after the restart: {len(resumed_force)} force commands, {len(matched)} '
           'currents computed from them')
     assert len(matched) >= 0.5 * len(resumed_force) and len(matched) >= 500
