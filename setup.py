@@ -29,7 +29,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         (os.path.join('share', package_name, 'config'),
-         sorted(glob('config/*.yaml') + glob('config/*.json'))),
+         sorted(glob('config/*.yaml') + glob('config/*.json') + glob('config/*.xml'))),
         (os.path.join('share', package_name, 'launch'), sorted(glob('launch/*.py'))),
     ],
     # ROS packages (rclpy, message packages) stay out: on a ROS install they come from

@@ -28,6 +28,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from mre_control.domain import local_dds_env
+
 ROLES = ('controller', 'driver', 'plant')
 TOPICS = {'state': '/mre_floor/state', 'force': '/mre_floor/force',
           'current': '/mre_floor/current'}
@@ -189,8 +191,7 @@ def floor_run(layout: str, rate_hz: float = 1000.0, duration: float = 5.0) -> di
     """One floor run (``multi`` or ``single``); the statistics of :func:`summarize`."""
     if layout == 'single':
         return summarize(run_roles(ROLES, rate_hz, duration, duration + 30.0), [], rate_hz)
-    env = dict(os.environ)
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env = local_dds_env(dict(os.environ))
     cmd = [sys.executable, '-m', 'mre_control.bench_floor', '--rate', str(rate_hz),
            '--duration', str(duration)]
     timeout = str(duration + 30.0)

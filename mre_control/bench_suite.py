@@ -29,6 +29,8 @@ import tempfile
 import time
 from typing import Any, Callable, Iterable, Mapping, Sequence, TypeVar
 
+from mre_control.domain import local_dds_env
+
 RATES = (500.0, 1000.0, 2000.0)
 """Control rates of the matrix [Hz]."""
 EXECUTORS = ('events', 'single')
@@ -127,7 +129,7 @@ def suite_env(executor: str = 'events', base: Mapping[str, str] | None = None,
     env = dict(os.environ if base is None else base)
     env['MRE_RT_PRIORITY'] = str(int(rt_priority))
     env.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 101))
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    local_dds_env(env)
     env['MRE_EXECUTOR'] = executor
     env['PYTHONUNBUFFERED'] = '1'
     return env

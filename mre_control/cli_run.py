@@ -33,7 +33,7 @@ from typing import Any, Sequence
 
 from mre_control.core.controller import STRATEGIES
 from mre_control.core.errors import ParameterError
-from mre_control.domain import DomainLease, resolve_domain
+from mre_control.domain import DomainLease, local_dds_env, resolve_domain
 from mre_control.simulation import SCENARIOS
 
 SINGLE_PROCESS_MODULE = 'mre_control.nodes.suite_process'
@@ -305,9 +305,10 @@ def respawn_delay(base: float, restarts: int) -> float:
 
 # --- the DDS domain -------------------------------------------------------------------
 def _env(out: Path, domain_id: int) -> dict[str, str]:
-    """The children's environment: the run's domain; localhost-only discovery and a log
-    folder in OUT unless already set (this process's monitor reads them too)."""
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    """The children's environment: the run's domain; localhost-only discovery, the
+    suite's Fast DDS profile and a log folder in OUT unless already set (this process's
+    monitor uses them too)."""
+    local_dds_env(os.environ)
     os.environ.setdefault('ROS_LOG_DIR', str((out / 'ros_log').resolve()))
     env = dict(os.environ)
     env['ROS_DOMAIN_ID'] = str(domain_id)
@@ -420,7 +421,7 @@ def _run(args: argparse.Namespace, lease: DomainLease, out: Path, base_path: Pat
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
     monitor = RunMonitorNode(rate, lockstep=bool(p['lockstep']), collect=bag is None,
-                             context=ctx)
+                             producers=[e.name for e in NODES], context=ctx)
     executor = make_executor(ctx)
     executor.add_node(monitor)
     procs: list[Process] = []

@@ -13,7 +13,7 @@ import fcntl
 import os
 from pathlib import Path
 import tempfile
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable, Mapping, MutableMapping
 
 from mre_control.core.errors import ParameterError
 
@@ -171,3 +171,25 @@ def _make_dir(folder: Path) -> bool:
     except OSError:
         pass
     return folder.is_dir()
+
+
+# --- the DDS environment of the suite's processes -------------------------------------
+DISCOVERY_RANGE_ENV = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
+PROFILES_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
+"""Fast DDS 2.x (Jazzy) reads its default XML profile from this variable."""
+PROFILE_FILE = 'config/fastdds.xml'
+"""The suite's Fast DDS profile: a 5 s participant lease, so a SIGKILLed node leaves the
+graph in seconds instead of Fast DDS's default 20 s (see the file)."""
+
+
+def local_dds_env(env: MutableMapping[str, str]) -> MutableMapping[str, str]:
+    """Set, unless already set, what the suite's processes share: localhost-only
+    discovery and the suite's Fast DDS profile. Returns ``env`` (changed in place)."""
+    env.setdefault(DISCOVERY_RANGE_ENV, 'LOCALHOST')
+    if PROFILES_ENV not in env:
+        from mre_control.suite import package_file
+        try:
+            env[PROFILES_ENV] = str(package_file(PROFILE_FILE))
+        except FileNotFoundError:
+            pass                                   # Fast DDS's defaults then
+    return env

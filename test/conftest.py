@@ -16,6 +16,14 @@ from typing import Any, Callable, Iterator
 
 import pytest
 
+from mre_control.domain import local_dds_env
+
+# Every process of the test run, this one included, shares the suite's DDS settings,
+# set before any rclpy.init: localhost discovery and the suite's Fast DDS profile, whose
+# 5 s participant lease lets a node a test SIGKILLs leave the graph before later tests
+# count subscribers (Fast DDS's default keeps it there for 20 s).
+local_dds_env(os.environ)
+
 
 class Ros:
     """A private Context, its executor (the suite's) and the nodes added to it.
@@ -118,7 +126,6 @@ def ros_env(tmp_path_factory) -> dict[str, str]:
     here), applied to this process too, whose own rclpy must share them."""
     env = dict(os.environ)
     env.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 101))
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env.setdefault('ROS_LOG_DIR', str(tmp_path_factory.mktemp('ros_log')))
     env['PYTHONUNBUFFERED'] = '1'
     for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR'):

@@ -79,7 +79,7 @@ def test_colcon_build(tmp_path):
     assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages'
             / PACKAGE).is_file()
     assert (prefix / 'share' / PACKAGE / 'package.xml').is_file()
-    for pattern in ('config/*.yaml', 'launch/*.py'):
+    for pattern in ('config/*.yaml', 'config/*.json', 'config/*.xml', 'launch/*.py'):
         for shipped in REPO.glob(pattern):
             assert (prefix / 'share' / PACKAGE / shipped.relative_to(REPO)).is_file()
 

@@ -30,6 +30,8 @@ import threading
 import time
 from typing import Any, Sequence
 
+from mre_control.domain import local_dds_env
+
 VARIANTS = ('none', 'bridge_idle', 'bridge', 'top')
 
 
@@ -166,8 +168,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     variants = [v for v in args.variants.split(',') if v]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ)
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env = local_dds_env(dict(os.environ))
     env.setdefault('ROS_LOG_DIR', str((out / 'ros_log').resolve()))
     rows = []
     for r in range(args.repeats):

@@ -7,9 +7,16 @@ series is read from the bag after the run (:func:`mre_control.bag.samples.bag_sa
 so the monitor adds no subscriber to the loop's topics (at 1 kHz it cost a third of a
 core on the two the loop shares: docs/benchmarks.md).
 
-With ``collect=True`` it subscribes to every topic of the loop except the state first;
-once those are matched it subscribes to the state too, so the plant (which waits for its
-state subscribers) starts only when the monitor can see every message of sample 0.
+With ``collect=True`` it subscribes to every topic of the loop except the state first,
+then to /diagnostics; once those inputs have publishers and every node of ``producers``
+has been heard on /diagnostics, it subscribes to the state too, so the plant (which
+waits for its state subscribers) starts only when the monitor can see every message of
+sample 0. Both halves are needed: a matched publisher tells that this reader knows the
+writer, not that the writer knows this reader (discovery is learnt on each side
+separately, and a loaded lockstep run once lost the first 67 commands and currents that
+way). A node's diagnostics reaching the monitor show that its participant has processed
+the monitor's reader announcements up to the /diagnostics reader, which come in order
+after the input readers, so its writers send to them too.
 Messages go into a :class:`~mre_control.bag.samples.SampleStore` (compact arrays); a
 repeated stamp (a lockstep re-send) keeps the first. Its readers keep a deep history
 (``depth``, 10000 samples), so a burst the monitor cannot follow at once (a lockstep run
@@ -17,7 +24,7 @@ in one process steps at several kHz) waits in the reader queue instead of being 
 """
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Iterable
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
@@ -40,7 +47,7 @@ class RunMonitorNode(Node):
     module doc."""
 
     def __init__(self, rate_hz: float = 1000.0, depth: int = 10000, lockstep: bool = False,
-                 collect: bool = True, **kwargs: Any):
+                 collect: bool = True, producers: Iterable[str] = (), **kwargs: Any):
         super().__init__('mre_run_monitor', **kwargs)
         self.rate_hz = rate_hz
         self.store = SampleStore()
@@ -48,11 +55,14 @@ class RunMonitorNode(Node):
         self.depth = depth
         self.lockstep = lockstep
         self.collect = collect
-        self.subs = [self.create_subscription(DiagnosticArray, TOPICS['diagnostics'],
-                                              self._on_diagnostics, 50)]
+        self.producers = frozenset(producers)
+        self.heard: set[str] = set()
+        self.inputs: list[Any] = []
         self.state_sub = None
         if collect:
             self._subscribe_inputs()
+        self.diagnostics_sub = self.create_subscription(
+            DiagnosticArray, TOPICS['diagnostics'], self._on_diagnostics, 50)
 
     def start_collecting(self) -> None:
         """Collect from now on (the recorder died: the rest of the run comes from here)."""
@@ -64,7 +74,7 @@ class RunMonitorNode(Node):
     def _subscribe_inputs(self) -> None:
         sq = sensor_qos(self.depth, reliable=self.lockstep)
         cq = command_qos(self.depth)
-        self.subs += [
+        self.inputs += [
             self.create_subscription(Imu, TOPICS['accel'], self._on_accel, sq),
             self.create_subscription(JointState, TOPICS['truth'], self._on_truth, sq),
             self.create_subscription(WrenchStamped, TOPICS['hysteresis'],
@@ -76,9 +86,13 @@ class RunMonitorNode(Node):
         ]
 
     def inputs_matched(self) -> bool:
-        """True when every loop topic but the state has a matched publisher (always,
-        without ``collect``: the recorder then waits for them)."""
-        return all(s.get_publisher_count() > 0 for s in self.subs[1:])
+        """True when every loop topic but the state has a matched publisher and every
+        producer has been heard on /diagnostics (always, without ``collect``: the
+        recorder then waits for them)."""
+        if not self.collect:
+            return True
+        return (all(s.get_publisher_count() > 0 for s in self.inputs)
+                and self.producers <= self.heard)
 
     def subscribe_state(self) -> None:
         """Subscribe to the state (the last subscription the plant waits for)."""
@@ -123,7 +137,9 @@ class RunMonitorNode(Node):
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            self.diagnostics[status.name.lstrip('/')] = {
+            name = status.name.lstrip('/')
+            self.heard.add(name)
+            self.diagnostics[name] = {
                 'level': int.from_bytes(status.level, 'little') if isinstance(
                     status.level, bytes) else int(status.level),
                 'message': status.message, **{kv.key: kv.value for kv in status.values}}

@@ -167,12 +167,20 @@ def check_controller_outage(bag: Path, kill_ns: int) -> None:
     stamps = state.stamps_ns
     held = np.array([m.effort[3] for m in state.messages])
     held_safe = held == FAILSAFE_CURRENT
-    # Force commands before the kill answer samples stamped before it; the new
-    # controller's answer samples after its start (>= the respawn delay later).
+    # Computed currents and the watchdog's both carry sample stamps; they differ by value.
+    effort = np.array([m.effort[0] for m in current.messages])
+    from_sample = effort != FAILSAFE_CURRENT
+    # Force commands (and currents computed from them) before the kill answer samples
+    # stamped before it; the new controller's answer samples after its start, >= the
+    # respawn delay later: nothing is computed for the samples in between. Its first
+    # answer is taken from either topic: the recorder's reliable reader matched the new
+    # controller's writer 0.25 s after the driver's once, so the bag missed its first
+    # commands but not the currents computed from them.
     before = force.stamps_ns <= kill_ns
     assert before.sum() >= 400 and (~before).sum() >= 500, (before.sum(), (~before).sum())
-    t_new = force.stamps_ns[~before].min()        # the first sample the new one answered
-    assert t_new - kill_ns > RESPAWN_DELAY * 1e9
+    new_current = current.stamps_ns[from_sample & (current.stamps_ns > kill_ns)]
+    t_new = min([force.stamps_ns[~before].min(), *new_current[:1]])
+    assert t_new - kill_ns > RESPAWN_DELAY * 1e9, (t_new - kill_ns) / 1e9
     # The loop is back at the first sample after that which held a computed current.
     back = (stamps >= t_new) & ~held_safe
     assert back.any(), 'the plant never held a current computed by the new controller'
@@ -197,12 +205,6 @@ def check_controller_outage(bag: Path, kill_ns: int) -> None:
     edges = np.flatnonzero(np.diff(np.concatenate(([0], computed.astype(np.int8), [0]))))
     spans = (edges[1::2] - edges[::2]) * DT_NS / 1e9
     assert np.all(spans <= bound), (spans, bound)
-    # Those late answers are currents for samples from before the kill: no current
-    # computed from a force command carries a stamp between the kill and the new start.
-    effort = np.array([m.effort[0] for m in current.messages])
-    from_sample = effort != FAILSAFE_CURRENT
-    late = from_sample & (current.stamps_ns > kill_ns) & (current.stamps_ns < t_new)
-    assert not late.any(), (current.stamps_ns[late] - kill_ns) / 1e6
     print(f'{edges.size // 2} stretch(es) of late answers to the dead controller\'s '
           'commands')
     # The fail-safe current is published again at every watchdog check, not just once

@@ -9,6 +9,7 @@ import signal
 import socket
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -152,3 +153,61 @@ def test_two_concurrent_runs_cannot_see_each_other(ros_env, tmp_path):
         assert np.all((stamps - stamps.min()) % period_ns == 0), rate
         assert stamps.max() - stamps.min() < duration * 1e9
     assert domains[1000] != domains[500], domains
+
+
+# --- the suite's DDS environment ------------------------------------------------------
+def test_local_dds_env_sets_what_is_unset_and_keeps_the_rest():
+    from mre_control.domain import DISCOVERY_RANGE_ENV, PROFILES_ENV, local_dds_env
+    env = local_dds_env({})
+    assert env[DISCOVERY_RANGE_ENV] == 'LOCALHOST'
+    assert Path(env[PROFILES_ENV]) == REPO / 'config' / 'fastdds.xml'
+    mine = {DISCOVERY_RANGE_ENV: 'SUBNET', PROFILES_ENV: '/etc/my_profile.xml'}
+    assert local_dds_env(dict(mine)) == mine
+
+
+def test_the_fastdds_profile_shortens_the_participant_lease():
+    """The file Fast DDS reads: valid XML, the default participant profile, 5 s lease
+    with 1 s announcements (the lease must outlast several lost announcements)."""
+    import xml.etree.ElementTree as ET
+    ns = {'d': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    root = ET.parse(REPO / 'config' / 'fastdds.xml').getroot()
+    (participant,) = root.findall('d:profiles/d:participant', ns)
+    assert participant.get('is_default_profile') == 'true'
+    disc = participant.find('d:rtps/d:builtin/d:discovery_config', ns)
+    lease = float(disc.find('d:leaseDuration/d:sec', ns).text)
+    announce = float(disc.find('d:leaseAnnouncement/d:sec', ns).text)
+    assert lease == 5.0 and lease >= 4 * announce
+
+
+GHOST = '''
+import rclpy
+from std_msgs.msg import Empty
+rclpy.init()
+node = rclpy.create_node('ghost')
+node.create_subscription(Empty, '/mre_ghost_test', lambda m: None, 10)
+while True:
+    rclpy.spin_once(node, timeout_sec=0.1)
+'''
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_a_sigkilled_node_leaves_the_graph_within_the_lease(ros_env, ros_client):
+    """A node that dies by SIGKILL sends no goodbye: others drop it when its lease runs
+    out, 5 s with the suite's profile (Fast DDS's default: measured 19.9 s)."""
+    proc = subprocess.Popen([sys.executable, '-c', GHOST], env=ros_env)
+    try:
+        node = ros_client.node
+        assert ros_client.spin_until(
+            lambda: node.count_subscribers('/mre_ghost_test') == 1, 30.0)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+        t0 = time.monotonic()
+        gone = ros_client.spin_until(
+            lambda: node.count_subscribers('/mre_ghost_test') == 0, 15.0)
+        waited = time.monotonic() - t0
+        print(f'the killed node left the graph after {waited:.1f} s')
+        assert gone and waited <= 5.0 + 3.0, waited
+    finally:
+        if proc.poll() is None:
+            proc.kill()
