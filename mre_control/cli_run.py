@@ -330,6 +330,7 @@ def run_command(args: argparse.Namespace) -> int:
     """``mre run``: see the module doc. Exit 0 on a complete run, 1 if a node died (or
     the recorder: the run goes on without it), 130 when interrupted."""
     from mre_control.suite import (
+        NODES,
         PLANT,
         config_from_params,
         default_params_file,
@@ -348,7 +349,8 @@ def run_command(args: argparse.Namespace) -> int:
     if hook is not None and not args.no_record:
         lockstep = bool(args.lockstep or effective_params([base])[PLANT]['lockstep'])
         extra = list(hook(bag=Path(args.bag) if args.bag else None, out=out,
-                          params_files=[base_path], reliable=lockstep) or [])
+                          params_files=[base_path], reliable=lockstep,
+                          state_after=[e.name for e in NODES]) or [])
         from mre_control.bag import default_bag
         bag = default_bag(Path(args.bag) if args.bag else None, out)
     overrides = build_overrides(args, base, extra_subscribers=len(extra),

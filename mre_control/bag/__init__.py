@@ -31,7 +31,8 @@ def default_bag(bag: Path | None, out: Path) -> Path:
 
 
 def record_hook(bag: Path | None, out: Path, params_files: Sequence[Path] = (),
-                reliable: bool = False) -> list[tuple[str, list[str]]]:
+                reliable: bool = False, state_after: Sequence[str] = ()
+                ) -> list[tuple[str, list[str]]]:
     """The recorder process ``mre run`` starts with the suite: ``[(name, argv)]``.
 
     It records the suite's topics into ``bag``, subscribed before their publishers
@@ -42,7 +43,8 @@ def record_hook(bag: Path | None, out: Path, params_files: Sequence[Path] = (),
     runs merged). A bag given with ``--bag`` is never deleted: an existing one is
     continued in a new file. ``reliable`` (a lockstep run, whose sensor topics are
     reliable): every subscription reliable, so the bag (and timeseries.csv, read from
-    it) loses nothing however loaded the machine.
+    it) loses nothing however loaded the machine. ``state_after``: the nodes to hear on
+    /diagnostics before the recorder subscribes to the state (``state_after_nodes``).
     """
     import shutil
 
@@ -61,6 +63,8 @@ def record_hook(bag: Path | None, out: Path, params_files: Sequence[Path] = (),
             '-p', 'custom_data:=[' + ','.join(json.dumps(c) for c in custom) + ']']
     if reliable:
         argv += ['-p', 'subscribe_reliable:=true']
+    if state_after:
+        argv += ['-p', f'state_after_nodes:=[{",".join(state_after)}]']
     return [(RECORDER, argv)]
 
 

@@ -156,10 +156,16 @@ class BagRecorder(Node):
             (lambda: self.get_clock().now().nanoseconds) if p['use_sim_time'] else time.time_ns)
         self._closed = False
         self._diag_pub = self.create_publisher(DiagnosticArray, suite.DIAGNOSTICS, 10)
+        # Nodes to hear on /diagnostics before the state is subscribed (see the parameter)
+        self.unheard = set(p['state_after_nodes']) if self._selected(suite.STATE) else set()
+        self._hold_deadline = time.monotonic() + p['state_hold_timeout']
         if p['subscribe_early']:
             for name in p['topics']:
-                if name in suite.TOPICS:
+                if name in suite.TOPICS and not (name == suite.STATE and self.unheard):
                     self._subscribe(name, suite.TOPICS[name][0], [], early=True)
+        if self.unheard:       # announced after the readers above: see the parameter
+            self.create_subscription(DiagnosticArray, suite.DIAGNOSTICS, self._on_heard, 50)
+            self.create_timer(0.1, self._hold_expired)
         self.discover()
         self.create_timer(p['discovery_period'], self.discover)
         self.create_timer(0.1, self.writer.tick)
@@ -189,6 +195,14 @@ class BagRecorder(Node):
              'every topic: a lockstep run offers reliable sensor topics, and a reliable '
              'reader then loses nothing on a loaded machine (a reliable reader does not '
              'match a best-effort writer: real-time runs leave it off).'),
+            ('state_after_nodes', Parameter.Type.STRING_ARRAY, 'Subscribe to the state '
+             f'({suite.STATE}) only once each of these nodes has been heard on /diagnostics '
+             '(mre run: the loop nodes). The plant starts when its state subscribers have '
+             'matched; a node heard here has processed this recorder\'s reader '
+             'announcements (the /diagnostics reader is announced after the others), so '
+             'its writers send to them from the first sample. Empty: at once.'),
+            ('state_hold_timeout', 10.0, 'Subscribe to the state anyway after waiting this '
+             'long for state_after_nodes [s].', (0.0, 3600.0)),
             ('discovery_period', 0.2, 'Look for new topics and publishers every ... [s].',
              (0.01, 60.0)),
             ('qos_depth', 1000, 'History depth of the recording subscriptions [messages].',
@@ -238,12 +252,33 @@ class BagRecorder(Node):
             return True
         return name in listed or any(r.search(name) for r in self._include)
 
+    def _on_heard(self, msg: DiagnosticArray) -> None:
+        if self.unheard:
+            self.unheard -= {st.name.lstrip('/') for st in msg.status}
+            if not self.unheard:
+                self._release_state('every node of state_after_nodes heard')
+
+    def _hold_expired(self) -> None:
+        if self.unheard and time.monotonic() >= self._hold_deadline:
+            self.get_logger().warn(f'state_hold_timeout: {sorted(self.unheard)} not heard '
+                                   'on /diagnostics')
+            self.unheard = set()
+            self._release_state('state_hold_timeout')
+
+    def _release_state(self, why: str) -> None:
+        """Subscribe to the state now (early, if the others were; else discover() will)."""
+        self.get_logger().info(f'{why}: subscribing to {suite.STATE}')
+        if self.params['subscribe_early'] and suite.STATE in self.params['topics'] \
+                and suite.STATE not in self.topics and not self._closed:
+            self._subscribe(suite.STATE, suite.TOPICS[suite.STATE][0], [], early=True)
+
     def discover(self) -> None:
         """Subscribe to new matching topics that have publishers."""
         if self._closed:
             return
         for name, types in self.get_topic_names_and_types():
-            if name in self.topics or not types or not self._selected(name):
+            if name in self.topics or not types or not self._selected(name) or (
+                    name == suite.STATE and self.unheard):
                 continue
             infos = self.get_publishers_info_by_topic(name)
             if infos:

@@ -292,3 +292,57 @@ def test_early_subscriptions_follow_the_suites_offers_or_are_all_reliable(
         rec.destroy_node()
     [(_, argv)] = record_hook(None, tmp_path / 'out', reliable=reliable)
     assert ('subscribe_reliable:=true' in argv) is reliable
+
+
+def test_the_state_waits_until_the_listed_nodes_are_heard(ros_context, executor, helpers,
+                                                          tmp_path):
+    """state_after_nodes: every other listed topic at once, the state (which releases
+    the plant) only once each listed node has been heard on /diagnostics, even though
+    its publisher is in the graph before that."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from mre_control.bag import record_hook, suite
+    from mre_control.nodes.common import sensor_qos
+    rec = _recorder(ros_context, tmp_path / 'bag', topics=[suite.STATE, suite.FORCE],
+                    state_after_nodes=['plant_simulator', 'current_driver'])
+    talker = Node('talker', context=ros_context)
+    talker.create_publisher(JointState, suite.STATE, sensor_qos())
+    diag = talker.create_publisher(DiagnosticArray, suite.DIAGNOSTICS, 10)
+    for node in (rec, talker):
+        executor.add_node(node)
+    try:
+        assert suite.FORCE in rec.topics and suite.STATE not in rec.topics
+        assert helpers.spin_until(executor, lambda: diag.get_subscription_count() > 0)
+        helpers.spin_for(executor, 0.5)       # several discovery periods: still held
+        assert suite.STATE not in rec.topics
+
+        def heard(*names):
+            diag.publish(DiagnosticArray(status=[DiagnosticStatus(name=f'/{n}')
+                                                 for n in names]))
+        heard('plant_simulator', 'someone_else')
+        helpers.spin_for(executor, 0.3)
+        assert suite.STATE not in rec.topics and rec.unheard == {'current_driver'}
+        heard('current_driver')
+        assert helpers.spin_until(executor, lambda: suite.STATE in rec.topics)
+    finally:
+        rec.close()
+        rec.destroy_node()
+    [(_, argv)] = record_hook(None, tmp_path / 'out', state_after=['a', 'b'])
+    assert 'state_after_nodes:=[a,b]' in argv
+
+
+def test_a_node_never_heard_holds_the_state_only_until_the_timeout(ros_context, executor,
+                                                                    helpers, tmp_path):
+    from mre_control.bag import suite
+    rec = _recorder(ros_context, tmp_path / 'bag', topics=[suite.STATE],
+                    state_after_nodes=['never'], state_hold_timeout=0.3)
+    executor.add_node(rec)
+    try:
+        assert suite.STATE not in rec.topics
+        assert helpers.spin_until(executor, lambda: suite.STATE in rec.topics, 5.0)
+        assert not rec.unheard
+    finally:
+        rec.close()
+        rec.destroy_node()
