@@ -6,7 +6,9 @@ exact CDR bytes; each topic is subscribed with a QoS compatible with all its pub
 rosbag2's ``adapt_request_to_offers``), and the publishers' offered QoS profiles go into
 metadata.yaml and the MCAP channel metadata. New topics are discovered every
 ``discovery_period``; the suite's own topics can be subscribed before their publishers
-appear (``subscribe_early``), so a run's first samples are not lost to discovery.
+appear (``subscribe_early``), so a run's first samples are not lost to discovery; with
+``state_after_nodes`` the state comes last, once those nodes' writers know the other
+readers (docs/reliability.md, "Start-up").
 
 Drops: ``received`` counts callbacks, ``stored`` messages written; a write error counts
 as ``dropped``; on the suite's fixed-rate topics (``gap_topics``) a gap in the header
@@ -165,7 +167,7 @@ class BagRecorder(Node):
                     self._subscribe(name, suite.TOPICS[name][0], [], early=True)
         if self.unheard:       # announced after the readers above: see the parameter
             self.create_subscription(DiagnosticArray, suite.DIAGNOSTICS, self._on_heard, 50)
-            self.create_timer(0.1, self._hold_expired)
+            self._hold_timer = self.create_timer(0.1, self._hold_expired)
         self.discover()
         self.create_timer(p['discovery_period'], self.discover)
         self.create_timer(0.1, self.writer.tick)
@@ -268,6 +270,7 @@ class BagRecorder(Node):
     def _release_state(self, why: str) -> None:
         """Subscribe to the state now (early, if the others were; else discover() will)."""
         self.get_logger().info(f'{why}: subscribing to {suite.STATE}')
+        self._hold_timer.cancel()
         if self.params['subscribe_early'] and suite.STATE in self.params['topics'] \
                 and suite.STATE not in self.topics and not self._closed:
             self._subscribe(suite.STATE, suite.TOPICS[suite.STATE][0], [], early=True)
