@@ -330,7 +330,7 @@ def run_command(args: argparse.Namespace) -> int:
     """``mre run``: see the module doc. Exit 0 on a complete run, 1 if a node died (or
     the recorder: the run goes on without it), 130 when interrupted."""
     from mre_control.suite import (
-        NODES,
+        NODE_NAMES,
         PLANT,
         config_from_params,
         default_params_file,
@@ -350,7 +350,7 @@ def run_command(args: argparse.Namespace) -> int:
         lockstep = bool(args.lockstep or effective_params([base])[PLANT]['lockstep'])
         extra = list(hook(bag=Path(args.bag) if args.bag else None, out=out,
                           params_files=[base_path], reliable=lockstep,
-                          state_after=[e.name for e in NODES]) or [])
+                          state_after=NODE_NAMES) or [])
         from mre_control.bag import default_bag
         bag = default_bag(Path(args.bag) if args.bag else None, out)
     overrides = build_overrides(args, base, extra_subscribers=len(extra),
@@ -390,7 +390,7 @@ def _run(args: argparse.Namespace, lease: DomainLease, out: Path, base_path: Pat
     from mre_control.nodes.run_monitor import RunMonitorNode
     from mre_control.progress import progress_printer
     from mre_control.simulation import COLUMNS, SimResult, metrics_table
-    from mre_control.suite import CONTROLLER, NODES, PLANT, config_from_params
+    from mre_control.suite import CONTROLLER, NODE_NAMES, NODES, PLANT, config_from_params
 
     p = eff[PLANT]
     ov_path = out / 'params_overrides.yaml'
@@ -423,7 +423,7 @@ def _run(args: argparse.Namespace, lease: DomainLease, out: Path, base_path: Pat
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
     monitor = RunMonitorNode(rate, lockstep=bool(p['lockstep']), collect=bag is None,
-                             producers=[e.name for e in NODES], context=ctx)
+                             producers=NODE_NAMES, context=ctx)
     executor = make_executor(ctx)
     executor.add_node(monitor)
     procs: list[Process] = []

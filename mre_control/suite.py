@@ -59,6 +59,9 @@ NODES: tuple[SuiteNode, ...] = (
 )
 """The suite, in start order (the plant waits for the others' subscriptions anyway)."""
 
+NODE_NAMES: tuple[str, ...] = tuple(e.name for e in NODES)
+"""The loop nodes' names (each also its /diagnostics status name)."""
+
 PLANT = 'plant_simulator'
 CONTROLLER = 'switching_controller'
 OBSERVER = 'hysteresis_observer'

@@ -56,7 +56,6 @@ class RunMonitorNode(Node):
         self.lockstep = lockstep
         self.collect = collect
         self.producers = frozenset(producers)
-        self.heard: set[str] = set()
         self.inputs: list[Any] = []
         self.state_sub = None
         if collect:
@@ -92,7 +91,7 @@ class RunMonitorNode(Node):
         if not self.collect:
             return True
         return (all(s.get_publisher_count() > 0 for s in self.inputs)
-                and self.producers <= self.heard)
+                and self.producers <= self.diagnostics.keys())
 
     def subscribe_state(self) -> None:
         """Subscribe to the state (the last subscription the plant waits for)."""
@@ -137,9 +136,7 @@ class RunMonitorNode(Node):
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            name = status.name.lstrip('/')
-            self.heard.add(name)
-            self.diagnostics[name] = {
+            self.diagnostics[status.name.lstrip('/')] = {
                 'level': int.from_bytes(status.level, 'little') if isinstance(
                     status.level, bytes) else int(status.level),
                 'message': status.message, **{kv.key: kv.value for kv in status.values}}

@@ -20,7 +20,6 @@ BAGS = ROOT / 'bags'
 # the default domain).
 os.environ.setdefault('ROS_LOG_DIR', tempfile.mkdtemp(prefix='mre-bag-test-log-'))
 os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 101))
-os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 
 def golden_bags() -> list[Path]:

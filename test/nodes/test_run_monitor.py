@@ -37,7 +37,7 @@ def test_the_state_waits_for_publishers_and_for_every_producer_heard(ros):
     assert not monitor.inputs_matched()          # publishers seen, producers not heard
     assert ros.spin_until(lambda: diag.get_subscription_count() > 0)
     diag.publish(_diagnostics('plant_simulator'))
-    assert ros.spin_until(lambda: 'plant_simulator' in monitor.heard)
+    assert ros.spin_until(lambda: 'plant_simulator' in monitor.diagnostics)
     assert not monitor.inputs_matched()          # one of the two
     diag.publish(_diagnostics('current_driver', 'someone_else'))
     assert ros.spin_until(monitor.inputs_matched)
