@@ -212,3 +212,37 @@ def test_rejects_bad_options(tmp_path):
     writer.close()
     with pytest.raises(ValueError, match='closed'):
         writer.write('/x', b'\x00\x01\x00\x00\x00\x00\x00\x00', 0)
+
+
+@pytest.mark.parametrize('compression', ['none', 'zstd'])
+def test_fast_chunk_builder_writes_the_bytes_mcap_writes(compression):
+    """The writer's chunk builder (one pack per message record and per message index)
+    gives the very bytes of mcap's own: several channels, out-of-order log times,
+    chunks closed by size and by an explicit flush."""
+    import io
+
+    from mcap.writer import Writer
+
+    from mre_control.bag.writer import COMPRESSION, _ChunkBuilder, _fast_chunks
+
+    def write(fast: bool) -> bytes:
+        out = io.BytesIO()
+        w = Writer(out, chunk_size=4096, compression=COMPRESSION[compression])
+        if fast:
+            assert isinstance(_fast_chunks(w)._Writer__chunk_builder, _ChunkBuilder)
+        w.start(profile='ros2', library='test')
+        schema = w.register_schema('pkg/msg/T', 'ros2msg', b'int32 x')
+        channels = [w.register_channel(f'/t{i}', 'cdr', schema) for i in range(3)]
+        rng = np.random.default_rng(7)
+        for k in range(2000):
+            data = rng.integers(0, 256, int(rng.integers(0, 300)), dtype=np.uint8).tobytes()
+            log = 10_000_000 + 1_000_000 * k + int(rng.integers(-5_000_000, 5_000_000))
+            w.add_message(channels[k % 3], log, data, log - 7, sequence=k)
+            if k == 1234:
+                w.flush()
+        w.finish()
+        return out.getvalue()
+
+    stock, fast = write(False), write(True)
+    assert len(stock) > 100_000
+    assert fast == stock
