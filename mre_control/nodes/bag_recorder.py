@@ -40,7 +40,7 @@ import struct
 import time
 from typing import Any, Callable
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.parameter import Parameter
@@ -49,14 +49,14 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from mre_control.bag import suite
 from mre_control.bag.schemas import full_type, qos_from_rclpy
 from mre_control.bag.writer import BagWriter
-from mre_control.nodes.common import command_qos
+from mre_control.nodes.common import StatusMessage, command_qos
 from mre_control.nodes.control_path import ControlPathNode
 
 _STAMP = struct.Struct('<iI')
 GAP_TOPICS = [t for t in suite.TOPICS if t != suite.DIAGNOSTICS]
+"""Fixed-rate stamped topics whose stamp gaps count as missing samples by default."""
 COMMAND_TOPICS = (suite.FORCE, suite.CURRENT, suite.CONTROLLER_STATE)
 """The suite's topics published with :func:`command_qos` (``MRE_COMMAND_RELIABILITY``)."""
-"""Fixed-rate stamped topics whose stamp gaps count as missing samples by default."""
 
 
 def _descriptor(text: str, read_only: bool = True, lo: float | None = None,
@@ -167,6 +167,7 @@ class BagRecorder(ControlPathNode):
             (lambda: self.get_clock().now().nanoseconds) if p['use_sim_time'] else time.time_ns)
         self._closed = False
         self._diag_pub = self.create_publisher(DiagnosticArray, suite.DIAGNOSTICS, 10)
+        self._diag_message = StatusMessage(self.get_fully_qualified_name())
         # Nodes to hear on /diagnostics before the state is subscribed (see the parameter)
         self.unheard = set(p['state_after_nodes']) if self._selected(suite.STATE) else set()
         self._hold_deadline = time.monotonic() + p['state_hold_timeout']
@@ -174,14 +175,18 @@ class BagRecorder(ControlPathNode):
             for name in p['topics']:
                 if name in suite.TOPICS and not (name == suite.STATE and self.unheard):
                     self._subscribe(name, suite.TOPICS[name][0], [], early=True)
+        self._heard_sub = None
         if self.unheard:       # announced after the readers above: see the parameter
-            self.create_subscription(DiagnosticArray, suite.DIAGNOSTICS, self._on_heard, 50)
+            self._heard_sub = self.create_subscription(DiagnosticArray, suite.DIAGNOSTICS,
+                                                       self._on_heard, 50)
             self._hold_timer = self.create_timer(0.1, self._hold_expired)
         self.discover()
-        self.create_timer(p['discovery_period'], self.discover)
-        self.create_timer(0.1, self.writer.tick)
+        # (between samples: beside the loop in one process, they wait for its period)
+        self.create_timer(p['discovery_period'], self.discover, between_samples=True)
+        self.create_timer(0.1, self.writer.tick, between_samples=True)
         if p['diagnostics_period'] > 0:
-            self.create_timer(p['diagnostics_period'], self.publish_diagnostics)
+            self.create_timer(p['diagnostics_period'], self.publish_diagnostics,
+                              between_samples=True)
         self.path.start()
         what = ', '.join(p['topics'] + [f're:{r}' for r in p['regex']]) or 'all'
         self.get_logger().info(f'recording into {self.writer.path} '
@@ -276,11 +281,15 @@ class BagRecorder(ControlPathNode):
                                    'on /diagnostics')
             self.unheard = set()
             self._release_state('state_hold_timeout')
+        if not self.unheard:   # done listening: each DiagnosticArray taken cost 0.3-2 ms
+            self._hold_timer.cancel()
+            if self._heard_sub is not None:
+                self.destroy_subscription(self._heard_sub)
+                self._heard_sub = None
 
     def _release_state(self, why: str) -> None:
         """Subscribe to the state now (early, if the others were; else discover() will)."""
         self.get_logger().info(f'{why}: subscribing to {suite.STATE}')
-        self._hold_timer.cancel()
         if self.params['subscribe_early'] and suite.STATE in self.params['topics'] \
                 and suite.STATE not in self.topics and not self._closed:
             self._subscribe(suite.STATE, suite.TOPICS[suite.STATE][0], [], early=True)
@@ -352,8 +361,10 @@ class BagRecorder(ControlPathNode):
                 return
             topic.stored += 1
 
-        # (no message-lost event callbacks: see the module doc)
-        topic.sub = self.path.subscription(cls, name, on_message, qos, raw=True)
+        # (no message-lost event callbacks: see the module doc; not critical: beside the
+        # loop in one process, the loop's messages are served first)
+        topic.sub = self.path.subscription(cls, name, on_message, qos, raw=True,
+                                          critical=False)
         self.topics[name] = topic
         self.get_logger().info(
             f'recording {name} [{topic.type}] '
@@ -387,12 +398,7 @@ class BagRecorder(ControlPathNode):
         if any(totals.values()):
             level = DiagnosticStatus.WARN
             message = ', '.join(f'{k}={v}' for k, v in totals.items() if v)
-        status = DiagnosticStatus(level=level, name=self.get_fully_qualified_name(),
-                                  message=message, hardware_id='mre_control',
-                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(msg)
+        self._diag_pub.publish(self._diag_message.fill(self, level, message, values))
 
     # -- shutdown -----------------------------------------------------------------------
     def close(self) -> dict[str, Any]:

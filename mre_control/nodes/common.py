@@ -367,6 +367,27 @@ def _hist_bin(ns: int) -> int:
     return min(int(math.log10(ns / _HIST_LO_NS) * _HIST_PER_DECADE) + 1, _HIST_BINS)
 
 
+_QUANTILES = (0.5, 0.99, 0.999)
+
+
+def hist_quantiles(hist: Sequence[int], qs: Sequence[float] = _QUANTILES) -> list[float]:
+    """Quantiles [ns] of the values counted in ``hist`` (:func:`_hist_bin`'s bins): the
+    upper edge of the bin holding each, so within 1/_HIST_PER_DECADE of a decade above
+    the value (2.3 %); nan with nothing counted."""
+    import numpy as np
+    seen = np.cumsum(np.asarray(hist, dtype=np.int64))
+    total = int(seen[-1])
+    if total == 0:
+        return [math.nan] * len(qs)
+    bins = np.searchsorted(seen, np.maximum(np.asarray(qs) * total, 1), side='left')
+    return [_HIST_LO_NS * 10.0 ** (int(i) / _HIST_PER_DECADE) if i else 0.0 for i in bins]
+
+
+def _clamped(quantiles: list[float], top: float) -> list[float]:
+    """Bin edges above the largest value seen are that value."""
+    return [min(q, top) for q in quantiles]
+
+
 class LoopStats:
     """Per-node loop statistics over a diagnostics window.
 
@@ -374,19 +395,24 @@ class LoopStats:
     latency (receive time - sample stamp), dropped samples (stamp gaps of more than one
     period). Counters: ``late`` (arrived after a newer sample was processed),
     ``rejected`` (malformed or non-finite), and any extra named counters.
+
+    Quantiles come from log-spaced histograms (within 2.3 %), maxima are exact: a window
+    of 1000 samples closes in about 50 µs, where sorting the samples took 260 µs, held
+    the control path's lock and delayed the loop (docs/benchmarks.md, session 7).
     """
 
     def __init__(self, dt_ns: int, latency: bool = True):
         self.dt_ns = max(int(dt_ns), 1)
         self.latency = latency      # False: stamps are not wall time (lockstep)
         self.totals: dict[str, int] = {'samples': 0, 'dropped': 0, 'late': 0, 'rejected': 0}
-        self._latency: list[int] = []
-        self._compute: list[int] = []
         self._window_samples = 0
         self._window_start = time.monotonic()
         self._last_stamp: int | None = None
-        self._hist = [0] * (_HIST_BINS + 1)    # run-long latency histogram
-        self._run_max = -(1 << 62)
+        self._hist = [0] * (_HIST_BINS + 1)    # the run's latencies
+        self._win = [0] * (_HIST_BINS + 1)     # the window's latencies
+        self._win_compute = [0] * (_HIST_BINS + 1)
+        self._run_max = self._win_max = self._compute_max = -(1 << 62)
+        self._computed = 0
 
     def count(self, name: str, n: int = 1) -> None:
         """Add ``n`` to a counter (created on first use)."""
@@ -403,56 +429,70 @@ class LoopStats:
                 self.totals['dropped'] += int(round(gap / self.dt_ns)) - 1
         self._last_stamp = stamp_ns
         if self.latency:
-            self._latency.append(latency_ns)
-            self._hist[_hist_bin(latency_ns)] += 1
-            if latency_ns > self._run_max:
-                self._run_max = latency_ns
+            b = _hist_bin(latency_ns)
+            self._hist[b] += 1
+            self._win[b] += 1
+            if latency_ns > self._win_max:
+                self._win_max = latency_ns
         if compute_ns is not None:
-            self._compute.append(compute_ns)
-
-    @staticmethod
-    def _percentiles(values: list[int]) -> tuple[float, float, float]:
-        if not values:
-            return (math.nan, math.nan, math.nan)
-        s = sorted(values)
-        pick = lambda q: s[min(len(s) - 1, int(q * (len(s) - 1) + 0.5))]  # noqa: E731
-        return (pick(0.5), pick(0.99), s[-1])
-
-    def _hist_quantile(self, q: float) -> float:
-        """Quantile [ns] of the run's latencies from the histogram (upper bin edge,
-        within 1/_HIST_PER_DECADE of a decade)."""
-        target = q * sum(self._hist)
-        seen = 0
-        for i, n in enumerate(self._hist):
-            seen += n
-            if n and seen >= target:
-                return _HIST_LO_NS * 10.0 ** (i / _HIST_PER_DECADE) if i else 0.0
-        return math.nan
+            self._win_compute[_hist_bin(compute_ns)] += 1
+            self._computed += 1
+            if compute_ns > self._compute_max:
+                self._compute_max = compute_ns
 
     def window(self) -> dict[str, Any]:
         """Statistics since the last call, then reset the window (totals stay)."""
         now = time.monotonic()
         span = max(now - self._window_start, 1e-9)
-        lat = self._percentiles(self._latency)
-        comp = self._percentiles(self._compute)
         out: dict[str, Any] = {'rate_hz': self._window_samples / span}
         if self.latency:
-            out.update({'latency_p50_ms': lat[0] / 1e6, 'latency_p99_ms': lat[1] / 1e6,
-                        'latency_max_ms': lat[2] / 1e6})
+            top = self._win_max if self._win_max > -(1 << 62) else math.nan
+            p50, p99, _ = _clamped(hist_quantiles(self._win), top)
+            out.update({'latency_p50_ms': p50 / 1e6, 'latency_p99_ms': p99 / 1e6,
+                        'latency_max_ms': top / 1e6})
+            self._run_max = max(self._run_max, self._win_max)
         if self.latency and self.totals['samples']:
-            out.update({'run_latency_p50_ms': self._hist_quantile(0.5) / 1e6,
-                        'run_latency_p99_ms': self._hist_quantile(0.99) / 1e6,
-                        'run_latency_p999_ms': self._hist_quantile(0.999) / 1e6,
+            r50, r99, r999 = _clamped(hist_quantiles(self._hist), self._run_max)
+            out.update({'run_latency_p50_ms': r50 / 1e6, 'run_latency_p99_ms': r99 / 1e6,
+                        'run_latency_p999_ms': r999 / 1e6,
                         'run_latency_max_ms': self._run_max / 1e6})
-        if self._compute:
-            out.update({'compute_p50_us': comp[0] / 1e3, 'compute_p99_us': comp[1] / 1e3,
-                        'compute_max_us': comp[2] / 1e3})
+        if self._computed:
+            c50, c99, _ = _clamped(hist_quantiles(self._win_compute), self._compute_max)
+            out.update({'compute_p50_us': c50 / 1e3, 'compute_p99_us': c99 / 1e3,
+                        'compute_max_us': self._compute_max / 1e3})
         out.update(self.totals)
-        self._latency.clear()
-        self._compute.clear()
+        self._win = [0] * (_HIST_BINS + 1)
+        self._win_compute = [0] * (_HIST_BINS + 1)
+        self._win_max = self._compute_max = -(1 << 62)
+        self._computed = 0
         self._window_samples = 0
         self._window_start = now
         return out
+
+
+class StatusMessage:
+    """A DiagnosticArray of one DiagnosticStatus named ``name``, built once and updated
+    in place: while the keys stay the same, only the values' strings change (building
+    a new message of 15 key/values cost 80 µs, under the control path's lock)."""
+
+    def __init__(self, name: str):
+        self.status = DiagnosticStatus(name=name, hardware_id='mre_control')
+        self.msg = DiagnosticArray(status=[self.status])
+        self._keys: list[str] = []
+
+    def fill(self, node: Node, level: bytes, message: str,
+             values: Mapping[str, str]) -> DiagnosticArray:
+        """The message with these level, message and values, stamped now."""
+        status = self.status
+        status.level, status.message = level, message
+        keys = list(values)
+        if keys != self._keys:
+            status.values = [KeyValue(key=k) for k in keys]
+            self._keys = keys
+        for kv, v in zip(status.values, values.values()):
+            kv.value = v
+        self.msg.header.stamp = node.get_clock().now().to_msg()
+        return self.msg
 
 
 class Diagnostics:
@@ -471,7 +511,11 @@ class Diagnostics:
         self.level = level
         self.last: dict[str, Any] = {}
         self.pub = node.create_publisher(DiagnosticArray, TOPICS['diagnostics'], 10)
-        self.timer = node.create_timer(period, self.publish)
+        self._message = StatusMessage(node.get_fully_qualified_name())
+        if getattr(node, 'path', None) is not None:     # a ControlPathNode
+            self.timer = node.create_timer(period, self.publish, between_samples=True)
+        else:
+            self.timer = node.create_timer(period, self.publish)
 
     def publish(self) -> None:
         values = self.stats.window()
@@ -483,12 +527,8 @@ class Diagnostics:
         self.last = values
         level, message = (self.level(values) if self.level is not None
                           else (DiagnosticStatus.OK, 'ok'))
-        status = DiagnosticStatus(level=level, name=self.node.get_fully_qualified_name(),
-                                  message=message, hardware_id='mre_control')
-        status.values = [KeyValue(key=k, value=_fmt(v)) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.node.get_clock().now().to_msg()
-        self.pub.publish(msg)
+        self.pub.publish(self._message.fill(
+            self.node, level, message, {k: _fmt(v) for k, v in values.items()}))
 
 
 def _fmt(v: Any) -> str:
@@ -640,6 +680,18 @@ def _exit_anyway(code: int) -> None:
         os._exit(code)
 
 
+def freeze_start_up_objects() -> None:
+    """Collect, then move every object alive now (modules, nodes, their messages) to
+    the garbage collector's permanent generation (``gc.freeze``), so that a collection
+    later looks only at what the run made since. Call it once the nodes are built and
+    before the loop starts. Measured in the single-process suite: a full collection
+    (generation 2) stopped the loop for 14-29 ms, once or twice in a 5 s run
+    (docs/benchmarks.md, session 7)."""
+    import gc
+    gc.collect()
+    gc.freeze()
+
+
 def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None,
               stop_hooks: bool = False, control_path: bool = False) -> int:
     """``main()`` of the suite's executables: init, build the nodes, spin them on one
@@ -705,6 +757,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
+        freeze_start_up_objects()
         try:
             spin_nodes(executor, nodes,
                        should_stop=signalled.is_set if signalled is not None else None)

@@ -22,9 +22,11 @@ lock the hub's thread holds while it serves, so a node's state is never touched 
 """
 from __future__ import annotations
 
+import collections
 import functools
 import os
 import threading
+import time
 import traceback
 from typing import Any, Callable, Mapping, Sequence
 import weakref
@@ -222,6 +224,20 @@ class _Entry:
         self.critical = critical
 
 
+class _Job:
+    """A callback of ``path`` to run on the hub's thread between two samples."""
+    __slots__ = ('path', 'fn', 'queued')
+
+    def __init__(self, path: 'ControlPath', fn: Callable[[], Any]) -> None:
+        self.path, self.fn, self.queued = path, fn, False
+
+
+IDLE_AFTER_NS = 5_000_000
+"""A job between samples waits at most this long for the loop's messages of a period to
+be served [ns]: with no loop running (before the plant starts, after it ends) it runs
+then."""
+
+
 class ControlHub:
     """The thread that serves the native control paths of every node on one rclpy
     context (:func:`hub_for`): one node in a suite process, all four loop nodes in
@@ -250,6 +266,8 @@ class ControlHub:
         self._kick = threading.Event()          # ends an idle wait (no readers to wait on)
         self._later: list[tuple[Callable[..., None], tuple]] = []
         self._shared = False                    # serving more than one node
+        self._jobs: collections.deque[_Job] = collections.deque()   # between samples
+        self._last_critical = 0                 # monotonic time of the last loop work [ns]
 
     @property
     def serving(self) -> bool:
@@ -274,6 +292,33 @@ class ControlHub:
             return False
         self._later.append((publish, args))
         return True
+
+    def soon(self, job: _Job) -> bool:
+        """Queue ``job`` to run on the hub's thread once the loop's messages of the
+        current period are served (the round after one with critical work, or after
+        IDLE_AFTER_NS without any), one job a round; False if the hub is not serving
+        (run it yourself). A job still queued is not queued twice."""
+        if not self.serving:
+            return False
+        if not job.queued:
+            job.queued = True
+            self._jobs.append(job)
+            self._kick.set()
+            if self._waitset is not None:
+                self._waitset.wake()
+        return True
+
+    def _next_job(self, now: int, after_critical: bool) -> '_Job | None':
+        """Under the lock, in a round without critical work: the queued job to run now
+        (taken off the queue), if the period's loop work is done."""
+        if not (after_critical or now - self._last_critical >= IDLE_AFTER_NS):
+            return None
+        while self._jobs:
+            job = self._jobs.popleft()
+            job.queued = False
+            if job.path.started and not job.path._stopped:    # (a stopped node's: gone)
+                return job
+        return None
 
     def _flush(self) -> None:
         later, self._later = self._later, []
@@ -312,6 +357,9 @@ class ControlHub:
         with self.lock:       # not waiting now: halted, or a handler of this thread
             mine = [e for e in self._entries if e.path is path]
             self._entries = [e for e in self._entries if e.path is not path]
+            for job in [j for j in list(self._jobs) if j.path is path]:
+                self._jobs.remove(job)
+                job.queued = False
             if path in self._timed:
                 self._timed.remove(path)
             self._version += 1
@@ -370,15 +418,22 @@ class ControlHub:
         entries: list[_Entry] = []
         timed: list[ControlPath] = []
         culprit: ControlPath | None = None
+        after_critical = False                  # the last round served the loop
         try:
             while not stop.is_set():
                 if self._version != seen:
                     with self.lock:
                         seen = self._version
                         entries, timed = self._rebuild()
-                # With publishes deferred, only look: they go out once nothing critical
-                # is waiting.
-                timeout = 0 if self._later else self._timeout(timed)
+                # With publishes deferred or a job due, only look: they go out once
+                # nothing critical is waiting.
+                timeout = 0 if self._later or (self._jobs and after_critical) \
+                    else self._timeout(timed)
+                if timeout:     # a wait: the moment right after the loop's work is past
+                    after_critical = False
+                if self._jobs:
+                    timeout = min(timeout, max(0, self._last_critical + IDLE_AFTER_NS
+                                               - time.monotonic_ns()))
                 if self._waitset is None:
                     mask = 0
                     self._kick.wait(timeout / 1e9)
@@ -405,7 +460,15 @@ class ControlHub:
                                 culprit = entry.path
                                 self._take_all(entry, seen)
                         if self._later:
-                            self._flush()   # (a failing publish: the hub's, all nodes')
+                            culprit = None  # (a failing publish: the hub's, all nodes')
+                            self._flush()
+                        job = self._next_job(time.monotonic_ns(), after_critical)
+                        if job is not None:
+                            culprit = job.path
+                            job.fn()
+                    else:
+                        self._last_critical = time.monotonic_ns()
+                    after_critical = critical
                     culprit = None
         except Exception as exc:  # noqa: BLE001 - reported, and the node ends
             paths = [culprit] if culprit is not None else (
@@ -489,6 +552,24 @@ class ControlPath:
         def run(*args: Any, **kwargs: Any) -> Any:
             with self.lock:
                 return fn(*args, **kwargs)
+        return run
+
+    def between_samples(self, fn: Callable[[], Any]) -> Callable[[], None]:
+        """``fn`` to call from the executor (a timer): native, it is run by the hub's
+        thread once the loop's messages of the current period are served
+        (:meth:`ControlHub.soon`), so a slow one (the node's /diagnostics, 0.4-1.4 ms
+        in the single-process suite) does not land in the middle of a period; until
+        the path is served, and on rclpy, it runs at once (under the lock)."""
+        if self._hub is None:
+            return fn
+        job = _Job(self, fn)
+        hub = self._hub
+
+        @functools.wraps(fn)
+        def run() -> None:
+            if not (self.started and not self._stopped and hub.soon(job)):
+                with self.lock:
+                    fn()
         return run
 
     def subscription(self, msg_type: Any, topic: str, callback: Callable[[Any], None],
@@ -580,9 +661,14 @@ class ControlPathNode(Node):
         return fn if path is None else path.locked(fn)
 
     def create_timer(self, timer_period_sec: float, callback: Any, *args: Any,
-                     **kwargs: Any) -> Any:
-        return super().create_timer(timer_period_sec, self._locked(callback), *args,
-                                    **kwargs)
+                     between_samples: bool = False, **kwargs: Any) -> Any:
+        """rclpy's, with the callback under the path's lock; ``between_samples``: run
+        by the control path's thread between two samples instead
+        (:meth:`ControlPath.between_samples`)."""
+        path = getattr(self, 'path', None)
+        wrapped = (path.between_samples(callback) if between_samples and path is not None
+                   else self._locked(callback))
+        return super().create_timer(timer_period_sec, wrapped, *args, **kwargs)
 
     def create_subscription(self, msg_type: Any, topic: str, callback: Any,
                             qos_profile: Any, **kwargs: Any) -> Any:

@@ -22,7 +22,7 @@ import threading
 import time
 from typing import Any, Sequence
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -40,7 +40,7 @@ from mre_control.live.bridge import (
     channel_spec,
     known_type,
 )
-from mre_control.nodes.common import TOPICS, run_nodes
+from mre_control.nodes.common import TOPICS, StatusMessage, run_nodes
 
 SERVER_NAME = 'mre_control live_bridge'
 STOP_TIMEOUT = 1.0
@@ -166,6 +166,7 @@ class LiveBridgeNode(Node):
         self._discovery = (self.create_timer(DISCOVERY_PERIOD, self.discover)
                            if self._pending else None)
         self._diag_pub = self.create_publisher(DiagnosticArray, TOPICS['diagnostics'], 10)
+        self._diag_message = StatusMessage(self.get_fully_qualified_name())
         self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics)
         self._window = (time.monotonic(), 0, 0)
         self.add_on_set_parameters_callback(self._on_set)
@@ -335,13 +336,8 @@ class LiveBridgeNode(Node):
             values[f'{topic} decimated'] = str(st['decimated'])
         if self._pending:
             values['waiting_for'] = ','.join(self._pending)
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.OK, name=self.get_fully_qualified_name(),
-            message=f'{len(self.listener.clients)} client(s)', hardware_id='mre_control',
-            values=[KeyValue(key=k, value=v) for k, v in values.items()])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(msg)
+        self._diag_pub.publish(self._diag_message.fill(
+            self, DiagnosticStatus.OK, f'{len(self.listener.clients)} client(s)', values))
 
     # -- shutdown -----------------------------------------------------------------------
     def close(self) -> None:

@@ -326,6 +326,8 @@ def test_the_state_waits_until_the_listed_nodes_are_heard(ros_context, executor,
         assert suite.STATE not in rec.topics and rec.unheard == {'current_driver'}
         heard('current_driver')
         assert helpers.spin_until(executor, lambda: suite.STATE in rec.topics)
+        # done listening: its /diagnostics reader goes (each message taken cost ms)
+        assert helpers.spin_until(executor, lambda: diag.get_subscription_count() == 0)
     finally:
         rec.close()
         rec.destroy_node()

@@ -169,3 +169,58 @@ def test_processes_off_the_control_path_take_a_higher_nice_priority():
     done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                           env={**os.environ, 'MRE_RT_PRIORITY': '50'}, timeout=60)
     assert done.stdout.split()[0] in ('-10', '0'), done.stdout + done.stderr  # 0: no privilege
+
+
+def test_loop_stats_window_quantiles_follow_the_samples():
+    """Window and run quantiles from the histograms: within a bin (2.3 %) of the exact
+    ones, never above the maximum, and the window starts afresh after each call."""
+    from mre_control.nodes.common import LoopStats
+    rng = np.random.default_rng(3)
+    s = LoopStats(1_000_000)
+    lat = rng.lognormal(np.log(400_000), 0.4, 2000).astype(np.int64)
+    comp = rng.integers(20_000, 90_000, 2000)
+    for k in range(2000):
+        s.sample(k * 1_000_000, int(lat[k]), int(comp[k]))
+    w = s.window()
+    for key, q in (('latency_p50_ms', 50), ('latency_p99_ms', 99)):
+        assert w[key] == pytest.approx(np.percentile(lat, q) / 1e6, rel=0.03), key
+    assert w['latency_max_ms'] == lat.max() / 1e6
+    assert w['compute_p50_us'] == pytest.approx(np.percentile(comp, 50) / 1e3, rel=0.03)
+    assert w['compute_max_us'] == comp.max() / 1e3
+    assert w['run_latency_p999_ms'] <= w['run_latency_max_ms']
+    for k in range(2000, 2100):                 # a second window, all at 1 ms
+        s.sample(k * 1_000_000, 1_000_000)
+    w2 = s.window()
+    assert w2['latency_p50_ms'] == pytest.approx(1.0, rel=0.03)
+    assert w2['latency_max_ms'] == 1.0 and 'compute_p50_us' not in w2
+    both = np.concatenate([lat, np.full(100, 1_000_000)])
+    assert w2['run_latency_p50_ms'] == pytest.approx(np.percentile(both, 50) / 1e6, rel=0.03)
+    assert w2['run_latency_max_ms'] == lat.max() / 1e6
+
+
+def test_status_message_updates_in_place_and_follows_new_keys():
+    pytest.importorskip('rclpy')
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    from mre_control.nodes.common import StatusMessage
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        node = Node('status_message_test', context=ctx)
+        m = StatusMessage('/n')
+        first = m.fill(node, b'\x00', 'ok', {'a': '1', 'b': '2'})
+        kvs = list(first.status[0].values)
+        again = m.fill(node, b'\x01', 'warn', {'a': '3', 'b': '4'})
+        assert again is first and list(again.status[0].values) == kvs   # reused
+        assert [(kv.key, kv.value) for kv in again.status[0].values] == [('a', '3'),
+                                                                          ('b', '4')]
+        assert again.status[0].level == b'\x01' and again.status[0].message == 'warn'
+        third = m.fill(node, b'\x00', 'ok', {'a': '5', 'c': '6', 'd': '7'})
+        assert [(kv.key, kv.value) for kv in third.status[0].values] == [
+            ('a', '5'), ('c', '6'), ('d', '7')]
+        assert third.status[0].name == '/n' and third.header.stamp.sec > 0
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)

@@ -348,3 +348,90 @@ def test_critical_readers_first_and_record_only_outlets_after_them(native, ros, 
     assert hub._later == []
     assert ros.spin_until(lambda: len(recorded) == 2)
     assert recorded[1].wrench.force.z == 3.0
+
+
+def test_a_job_between_samples_runs_after_the_critical_messages_of_its_round(native, ros):
+    """A job queued while the loop's messages are served runs in the next round without
+    critical work, on the hub's thread under the lock: after both waiting messages."""
+    from geometry_msgs.msg import WrenchStamped
+
+    from mre_control.nodes.common import command_qos
+    from mre_control.nodes.control_path import _Job
+    node = make_node(ros, 'cp_job')
+    hub = node.path._hub
+    order: list = []
+    job = _Job(node.path, lambda: order.append(
+        ('job', threading.current_thread().name, node.path.lock._is_owned())))
+
+    def critical(msg) -> None:
+        if not order:
+            assert hub.soon(job)
+        order.append(('critical', msg.wrench.force.z))
+
+    node.path.subscription(WrenchStamped, '/cp_test/job', critical, command_qos(10))
+    pub = ros.publisher(WrenchStamped, '/cp_test/job', command_qos(10))
+    assert ros.spin_until(lambda: pub.get_subscription_count() == 1)
+    for z in (1.0, 2.0):
+        msg = WrenchStamped()
+        msg.wrench.force.z = z
+        pub.publish(msg)
+    ros.spin_for(0.2)                  # both wait before the path starts
+    node.path.start()
+    assert ros.spin_until(lambda: len(order) == 3)
+    assert order == [('critical', 1.0), ('critical', 2.0),
+                     ('job', 'cp_job-control-path', True)]
+
+
+def test_a_job_queued_while_the_hub_waits_keeps_off_the_loop_for_a_while(native, ros):
+    """Queued from another thread while the hub waits after the loop's work (the
+    executor's diagnostics timer), a job does not run at once: it waits for the next
+    period's loop work to be served, or at least IDLE_AFTER_NS without any."""
+    from geometry_msgs.msg import WrenchStamped
+
+    from mre_control.nodes.common import command_qos
+    from mre_control.nodes.control_path import IDLE_AFTER_NS, _Job
+    node = make_node(ros, 'cp_job_wait')
+    hub = node.path._hub
+    handled: list[int] = []
+    ran: list[int] = []
+    node.path.subscription(WrenchStamped, '/cp_test/job_wait',
+                           lambda m: handled.append(time.monotonic_ns()), command_qos(10))
+    node.path.start()
+    pub = ros.publisher(WrenchStamped, '/cp_test/job_wait', command_qos(10))
+    assert ros.spin_until(lambda: pub.get_subscription_count() == 1)
+    pub.publish(WrenchStamped())
+    assert ros.spin_until(lambda: handled)
+    job = _Job(node.path, lambda: ran.append(time.monotonic_ns()))
+    assert hub.soon(job) and hub.soon(job)      # queued once
+    assert ros.spin_until(lambda: ran, 2.0)
+    ros.spin_for(0.05)
+    assert len(ran) == 1 and ran[0] - handled[0] >= IDLE_AFTER_NS
+
+
+def test_between_samples_timers_run_on_the_hub_and_go_with_the_path(native, ros):
+    """``create_timer(between_samples=True)``: the callback runs on the hub's thread (on
+    the executor's before the path starts); a stopped path's queued job never runs."""
+    from geometry_msgs.msg import WrenchStamped
+
+    from mre_control.nodes.common import command_qos
+    from mre_control.nodes.control_path import _Job
+    node = make_node(ros, 'cp_between')
+    node.path.subscription(WrenchStamped, '/cp_test/between', lambda m: None,
+                           command_qos(10))      # (something to serve: the hub stays)
+    where: list = []
+    node.create_timer(0.01, lambda: where.append(threading.current_thread().name),
+                      between_samples=True)
+    assert ros.spin_until(lambda: where)
+    assert where[0] != 'cp_between-control-path'     # not served yet: at once
+    node.path.start()
+    assert ros.spin_until(lambda: 'cp_between-control-path' in where)
+    other = make_node(ros, 'cp_between_b')
+    other.path.start()
+    other.path.stop()
+    ran: list = []
+    hub = node.path._hub
+    assert hub.soon(_Job(other.path, lambda: ran.append('stopped')))
+    assert hub.soon(_Job(node.path, lambda: ran.append('running')))
+    assert ros.spin_until(lambda: ran)
+    ros.spin_for(0.05)
+    assert ran == ['running']
