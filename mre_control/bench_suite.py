@@ -30,20 +30,20 @@ import time
 from typing import Any, Callable, Iterable, Mapping, Sequence, TypeVar
 
 from mre_control.domain import local_dds_env
+from mre_control.suite import SINGLE_PROCESS_MODULE
 
 RATES = (500.0, 1000.0, 2000.0)
 """Control rates of the matrix [Hz]."""
 EXECUTORS = ('events', 'single')
 """``MRE_EXECUTOR`` values the nodes accept (mre_control.nodes.common.EXECUTORS)."""
 GOAL_RATE = 1000.0
+"""The rate the goals of issue 5 are stated at [Hz]."""
 RT_PRIORITY = 50
 """SCHED_FIFO priority of the matrix's real-time rows."""
-"""The rate the goals of issue 5 are stated at [Hz]."""
 SAMPLE_PERIOD = 0.2
 """Seconds between psutil samples of a run's process tree."""
 MONITOR = 'monitor'
 """Name of the ``mre run`` process itself (it hosts the run monitor node)."""
-SINGLE_PROCESS_MODULE = 'mre_control.nodes.suite_process'
 RUN_TIMEOUT_EXTRA = 120.0
 """Seconds a run may take beyond its duration (start-up, discovery, writing) [s]."""
 RSS_FLAT_MB_PER_MIN = 0.5

@@ -1,7 +1,7 @@
 """``mre run``: start the node suite, collect the run, stop it cleanly, print the metrics.
 
 The nodes of :data:`mre_control.suite.NODES` run as separate processes (or, with
-``--single-process``, all in one process on one executor), each with
+``--single-process``, all in one process on one executor, the recorder with them), each with
 ``--ros-args --params-file BASE --params-file OVERRIDES``: BASE is the package's
 config/mre_control.yaml (or ``--params``), OVERRIDES the run's command-line settings,
 written into node sections of ``OUT/params_overrides.yaml`` (a ``-p`` override is a
@@ -35,8 +35,8 @@ from mre_control.core.controller import STRATEGIES
 from mre_control.core.errors import ParameterError
 from mre_control.domain import DomainLease, local_dds_env, resolve_domain
 from mre_control.simulation import SCENARIOS
+from mre_control.suite import SINGLE_PROCESS_MODULE, SINGLE_PROCESS_RECORD
 
-SINGLE_PROCESS_MODULE = 'mre_control.nodes.suite_process'
 STOP_SIGNALS = ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 2.0))
 """How a run stops its processes: each signal, then that long [s] to exit."""
 TAIL_S = 0.5
@@ -84,7 +84,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         'CAP_SYS_NICE or root, else a warning and normal scheduling '
                         '(default: $MRE_RT_PRIORITY, else off)')
     p.add_argument('--single-process', action='store_true',
-                   help='all nodes in one process on one executor')
+                   help='all nodes, and the recorder, in one process on one executor')
     p.add_argument('--respawn', action='store_true',
                    help='restart a node process that dies (not the plant: its exit ends '
                         'the run), with an exponential back-off')
@@ -383,7 +383,7 @@ def _run(args: argparse.Namespace, lease: DomainLease, out: Path, base_path: Pat
     from rclpy.context import Context
     from rclpy.signals import SignalHandlerOptions
 
-    from mre_control.bag import RECORDER
+    from mre_control.bag import RECORDER, in_process_args
     from mre_control.cli import write_run
     from mre_control.core.metrics import run_metrics
     from mre_control.nodes.common import RT_PRIORITY_ENV, apply_rt_priority, make_executor
@@ -442,8 +442,15 @@ def _run(args: argparse.Namespace, lease: DomainLease, out: Path, base_path: Pat
     since_ns = time.time_ns()         # a continued --bag holds earlier runs before this
     try:
         if args.single_process:
+            # the recorder joins the suite's process: the loop's messages reach it
+            # without leaving the process (docs/benchmarks.md, session 7)
+            inside = [argv for name, argv in extra if name == RECORDER]
+            extra = [(name, argv) for name, argv in extra if name != RECORDER]
+            head = [SINGLE_PROCESS_RECORD] if inside else []
             procs.append(Process('suite', [sys.executable, '-m', SINGLE_PROCESS_MODULE]
-                                 + ros_args, env, logs / 'suite.log'))
+                                 + head + ros_args
+                                 + (in_process_args(inside[0]) if inside else []),
+                                 env, logs / 'suite.log'))
         else:
             for entry in NODES:
                 procs.append(Process(entry.name, [sys.executable, '-m', entry.module]

@@ -62,6 +62,11 @@ NODES: tuple[SuiteNode, ...] = (
 NODE_NAMES: tuple[str, ...] = tuple(e.name for e in NODES)
 """The loop nodes' names (each also its /diagnostics status name)."""
 
+SINGLE_PROCESS_MODULE = 'mre_control.nodes.suite_process'
+"""All of :data:`NODES` in one process (``mre run --single-process``)."""
+SINGLE_PROCESS_RECORD = '--record'
+"""Its flag (before ``--ros-args``) for the bag recorder in the process too."""
+
 PLANT = 'plant_simulator'
 CONTROLLER = 'switching_controller'
 OBSERVER = 'hysteresis_observer'

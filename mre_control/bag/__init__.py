@@ -17,8 +17,8 @@ from .metadata import TopicInfo, read_metadata
 from .repair import repair_bag, scan_mcap
 from .writer import BagWriter, mcap_files
 
-__all__ = ['RECORDER', 'BagWriter', 'TopicInfo', 'default_bag', 'mcap_files', 'read_metadata',
-           'record_hook', 'repair_bag', 'run_samples', 'scan_mcap']
+__all__ = ['RECORDER', 'BagWriter', 'TopicInfo', 'default_bag', 'in_process_args', 'mcap_files',
+           'read_metadata', 'record_hook', 'repair_bag', 'run_samples', 'scan_mcap']
 
 
 RECORDER = 'bag_recorder'
@@ -66,6 +66,26 @@ def record_hook(bag: Path | None, out: Path, params_files: Sequence[Path] = (),
     if state_after:
         argv += ['-p', f'state_after_nodes:=[{",".join(state_after)}]']
     return [(RECORDER, argv)]
+
+
+def in_process_args(argv: Sequence[str], node: str = RECORDER) -> list[str]:
+    """The ROS arguments of a recorder's ``argv`` (from :func:`record_hook`) for a
+    recorder inside another process (``mre run --single-process``): each ``-p
+    name:=value`` scoped to ``node`` (``-p node:name:=value``), so no other node of that
+    process takes it. ValueError for anything but parameters."""
+    argv = list(argv)
+    if '--ros-args' not in argv:
+        return []
+    rest = argv[argv.index('--ros-args') + 1:]
+    out: list[str] = []
+    for flag, rule in zip(rest[::2], rest[1::2]):
+        if flag not in ('-p', '--param') or ':=' not in rule:
+            raise ValueError(f'recorder argument {flag} {rule}: only -p name:=value '
+                             'moves into another process')
+        out += ['-p', f'{node}:{rule}']
+    if len(rest) % 2:
+        raise ValueError(f'recorder arguments {rest}: a flag without its value')
+    return out
 
 
 def run_samples(bag: Path, since_ns: int = 0):

@@ -141,6 +141,16 @@ class _Topic:
 class BagRecorder(ControlPathNode):
     """Records topics to a rosbag2/MCAP bag; see the module doc."""
 
+    stops_last = True
+    """Beside other nodes in one process, it stops after their ``on_shutdown`` (run_nodes),
+    so the driver's fail-safe current is recorded."""
+
+    def stop_control_path(self) -> None:
+        """Record what the readers hold, then stop them."""
+        if not self._closed:
+            self.path.drain()
+        super().stop_control_path()
+
     def __init__(self, **kwargs: Any):
         super().__init__('bag_recorder', **kwargs)
         p = self._declare()
@@ -404,6 +414,7 @@ class BagRecorder(ControlPathNode):
     def close(self) -> dict[str, Any]:
         """Stop recording and close the bag (idempotent); return its metadata."""
         if not self._closed:
+            self.path.drain()               # what the readers hold goes in the bag too
             self._closed = True
             self.path.stop()                # the native readers, if any, go with it
             for t in self.topics.values():

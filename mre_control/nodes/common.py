@@ -782,9 +782,15 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
         guard.daemon = True
         guard.start()
         # A node's control-path thread (native transport) stops first: nothing it
-        # serves may follow the fail-safe current that on_shutdown publishes.
-        steps = [getattr(n, 'stop_control_path', None) for n in nodes]
-        steps += [getattr(n, 'on_shutdown', None) for n in nodes]
+        # serves may follow the fail-safe current that on_shutdown publishes. A node
+        # that records the others (``stops_last``: the recorder in --single-process)
+        # stops after their on_shutdown, so that current is in its bag.
+        first = [n for n in nodes if not getattr(n, 'stops_last', False)]
+        last = [n for n in nodes if getattr(n, 'stops_last', False)]
+        steps = []
+        for group in (first, last):
+            steps += [getattr(n, 'stop_control_path', None) for n in group]
+            steps += [getattr(n, 'on_shutdown', None) for n in group]
         if executor is not None:
             steps += [lambda n=n: executor.remove_node(n) for n in nodes]
             steps.append(executor.shutdown)

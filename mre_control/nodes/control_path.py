@@ -226,16 +226,18 @@ class _Entry:
 
 class _Job:
     """A callback of ``path`` to run on the hub's thread between two samples."""
-    __slots__ = ('path', 'fn', 'queued')
+    __slots__ = ('path', 'fn', 'queued', 'since')
 
     def __init__(self, path: 'ControlPath', fn: Callable[[], Any]) -> None:
-        self.path, self.fn, self.queued = path, fn, False
+        self.path, self.fn, self.queued, self.since = path, fn, False, 0
 
 
-IDLE_AFTER_NS = 5_000_000
-"""A job between samples waits at most this long for the loop's messages of a period to
-be served [ns]: with no loop running (before the plant starts, after it ends) it runs
-then."""
+REST_AFTER_NS = 5_000_000
+"""The longest the work off the loop's critical path (non-critical readers, deferred
+publishes, jobs between samples) waits for a round without critical work [ns]: a
+lockstep run has critical work in every round, and its recorder and observer must be
+served too (a recorder starved so lost 80 % of a lockstep run's messages). A queued job
+waits at most this long after it was queued, with or without a loop running."""
 
 
 class ControlHub:
@@ -267,7 +269,7 @@ class ControlHub:
         self._later: list[tuple[Callable[..., None], tuple]] = []
         self._shared = False                    # serving more than one node
         self._jobs: collections.deque[_Job] = collections.deque()   # between samples
-        self._last_critical = 0                 # monotonic time of the last loop work [ns]
+        self._last_rest = 0                     # monotonic time the rest was last served
 
     @property
     def serving(self) -> bool:
@@ -295,23 +297,24 @@ class ControlHub:
 
     def soon(self, job: _Job) -> bool:
         """Queue ``job`` to run on the hub's thread once the loop's messages of the
-        current period are served (the round after one with critical work, or after
-        IDLE_AFTER_NS without any), one job a round; False if the hub is not serving
-        (run it yourself). A job still queued is not queued twice."""
+        current period are served (in a round without critical work right after one
+        with it), or REST_AFTER_NS after it was queued; one job a round. False if the
+        hub is not serving (run it yourself). A job still queued is not queued twice."""
         if not self.serving:
             return False
         if not job.queued:
             job.queued = True
+            job.since = time.monotonic_ns()
             self._jobs.append(job)
             self._kick.set()
             if self._waitset is not None:
                 self._waitset.wake()
         return True
 
-    def _next_job(self, now: int, after_critical: bool) -> '_Job | None':
-        """Under the lock, in a round without critical work: the queued job to run now
-        (taken off the queue), if the period's loop work is done."""
-        if not (after_critical or now - self._last_critical >= IDLE_AFTER_NS):
+    def _next_job(self, now: int, loop_done: bool) -> '_Job | None':
+        """Under the lock: the queued job to run now (taken off the queue), if the
+        period's loop work is done or the first has waited REST_AFTER_NS."""
+        if not self._jobs or not (loop_done or now - self._jobs[0].since >= REST_AFTER_NS):
             return None
         while self._jobs:
             job = self._jobs.popleft()
@@ -370,6 +373,14 @@ class ControlHub:
                 e.reader.destroy()
         if restart and (self._entries or self._timed):
             self.start(name)
+
+    def drain(self, path: 'ControlPath') -> None:
+        """Hand every message waiting in ``path``'s readers to its handlers now, on the
+        calling thread under the lock (before :meth:`remove`, which drops them)."""
+        with self.lock:
+            for entry in [e for e in self._entries if e.path is path]:
+                while (t := entry.reader.take()) is not None:
+                    entry.callback(entry.view(t))
 
     def _halt(self) -> None:
         """Stop the thread; what it deferred is published (the recording loses nothing)."""
@@ -432,7 +443,7 @@ class ControlHub:
                 if timeout:     # a wait: the moment right after the loop's work is past
                     after_critical = False
                 if self._jobs:
-                    timeout = min(timeout, max(0, self._last_critical + IDLE_AFTER_NS
+                    timeout = min(timeout, max(0, self._jobs[0].since + REST_AFTER_NS
                                                - time.monotonic_ns()))
                 if self._waitset is None:
                     mask = 0
@@ -454,7 +465,10 @@ class ControlHub:
                             critical = True
                             culprit = path
                             path.on_due()
-                    if not critical:        # nothing of the loop waits: the rest
+                    now = time.monotonic_ns()
+                    if not critical or now - self._last_rest >= REST_AFTER_NS:
+                        # nothing of the loop waits (or the rest waited long enough)
+                        self._last_rest = now
                         for i, entry in enumerate(entries):
                             if not entry.critical and mask >> i & 1:
                                 culprit = entry.path
@@ -462,12 +476,10 @@ class ControlHub:
                         if self._later:
                             culprit = None  # (a failing publish: the hub's, all nodes')
                             self._flush()
-                        job = self._next_job(time.monotonic_ns(), after_critical)
+                        job = self._next_job(now, after_critical and not critical)
                         if job is not None:
                             culprit = job.path
                             job.fn()
-                    else:
-                        self._last_critical = time.monotonic_ns()
                     after_critical = critical
                     culprit = None
         except Exception as exc:  # noqa: BLE001 - reported, and the node ends
@@ -631,6 +643,12 @@ class ControlPath:
                 traceback.format_exception(type(exc), exc, exc.__traceback__)))
         self.node.exit_code = 1
         self.node.finished = True
+
+    def drain(self) -> None:
+        """Native: serve what waits in this path's readers now (before :meth:`stop`,
+        which drops it), on the calling thread."""
+        if self._hub is not None and not self._stopped:
+            self._hub.drain(self)
 
     def stop(self) -> None:
         """Stop serving this node and destroy its readers (idempotent); the outlets

@@ -5,19 +5,32 @@ The same node classes as the separate executables, built from the table in
 ends, or on SIGINT/SIGTERM. As the separate current_driver does, it stops with
 ``stop_hooks``: on a signal the driver still publishes the fail-safe current on a live
 context before the process exits.
+
+``--record`` (before ``--ros-args``): the bag recorder runs in the process too, its
+parameters scoped to it (``-p bag_recorder:name:=value``, see
+:func:`mre_control.bag.in_process_args`). Its readers are then served by the loop's
+thread after the loop's messages, and the loop's messages reach it without leaving the
+process (docs/benchmarks.md, session 7). It is built first, so it hears the first
+samples, and stopped last, so it records the driver's fail-safe current.
 """
 from __future__ import annotations
 
-from typing import Sequence
+import sys
+from typing import Any, Callable, Sequence
 
 from mre_control.nodes.common import run_nodes
-from mre_control.suite import NODES, node_class
+from mre_control.suite import NODES, SINGLE_PROCESS_RECORD, node_class
 
 
 def main(args: Sequence[str] | None = None) -> int:
-    """Entry point: ``python -m mre_control.nodes.suite_process --ros-args ...``."""
-    return run_nodes([node_class(entry) for entry in NODES], args, stop_hooks=True,
-                     control_path=True)
+    """Entry point: ``python -m mre_control.nodes.suite_process [--record] --ros-args ...``."""
+    argv = list(sys.argv if args is None else args)
+    head = argv[:argv.index('--ros-args')] if '--ros-args' in argv else argv
+    factories: list[Callable[[], Any]] = [node_class(entry) for entry in NODES]
+    if SINGLE_PROCESS_RECORD in head:
+        from mre_control.nodes.bag_recorder import BagRecorder
+        factories.insert(0, BagRecorder)
+    return run_nodes(factories, argv, stop_hooks=True, control_path=True)
 
 
 if __name__ == '__main__':

@@ -383,3 +383,32 @@ def test_early_command_subscriptions_follow_mre_command_reliability(
     finally:
         rec.close()
         rec.destroy_node()
+
+
+def test_in_process_args_scope_the_recorders_parameters_to_it(tmp_path):
+    """`mre run --single-process`: the recorder's -p arguments, scoped to it, reach the
+    recorder in the suite's process and no other node of it."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    from mre_control.bag import in_process_args, record_hook
+    [(_, argv)] = record_hook(None, tmp_path / 'out', reliable=True, state_after=['a'])
+    scoped = in_process_args(argv)
+    assert scoped[0::2] == ['-p'] * (len(scoped) // 2)
+    assert all(rule.startswith('bag_recorder:') for rule in scoped[1::2])
+    ctx = Context()
+    rclpy.init(args=['--ros-args', *scoped], context=ctx)
+    try:
+        rec = Node('bag_recorder', context=ctx)
+        other = Node('plant_simulator', context=ctx)
+        assert rec.declare_parameter('subscribe_reliable', False).value is True
+        assert rec.declare_parameter('state_after_nodes', ['x']).value == ['a']
+        assert other.declare_parameter('subscribe_reliable', False).value is False
+        rec.destroy_node()
+        other.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+    with pytest.raises(ValueError, match='only -p'):
+        in_process_args(['python', '--ros-args', '-r', 'a:=b'])
+    assert in_process_args(['python', '-m', 'x']) == []

@@ -385,11 +385,11 @@ def test_a_job_between_samples_runs_after_the_critical_messages_of_its_round(nat
 def test_a_job_queued_while_the_hub_waits_keeps_off_the_loop_for_a_while(native, ros):
     """Queued from another thread while the hub waits after the loop's work (the
     executor's diagnostics timer), a job does not run at once: it waits for the next
-    period's loop work to be served, or at least IDLE_AFTER_NS without any."""
+    period's loop work to be served, or REST_AFTER_NS after it was queued."""
     from geometry_msgs.msg import WrenchStamped
 
     from mre_control.nodes.common import command_qos
-    from mre_control.nodes.control_path import IDLE_AFTER_NS, _Job
+    from mre_control.nodes.control_path import REST_AFTER_NS, _Job
     node = make_node(ros, 'cp_job_wait')
     hub = node.path._hub
     handled: list[int] = []
@@ -402,10 +402,11 @@ def test_a_job_queued_while_the_hub_waits_keeps_off_the_loop_for_a_while(native,
     pub.publish(WrenchStamped())
     assert ros.spin_until(lambda: handled)
     job = _Job(node.path, lambda: ran.append(time.monotonic_ns()))
+    queued = time.monotonic_ns()
     assert hub.soon(job) and hub.soon(job)      # queued once
     assert ros.spin_until(lambda: ran, 2.0)
     ros.spin_for(0.05)
-    assert len(ran) == 1 and ran[0] - handled[0] >= IDLE_AFTER_NS
+    assert len(ran) == 1 and ran[0] - queued >= REST_AFTER_NS
 
 
 def test_between_samples_timers_run_on_the_hub_and_go_with_the_path(native, ros):
@@ -435,3 +436,43 @@ def test_between_samples_timers_run_on_the_hub_and_go_with_the_path(native, ros)
     assert ros.spin_until(lambda: ran)
     ros.spin_for(0.05)
     assert ran == ['running']
+
+
+def test_the_rest_is_served_though_the_loop_never_pauses(native, ros):
+    """Lockstep runs the loop back to back: every round has critical work. A reader off
+    the critical path (the recorder's) and a queued job are served all the same, within
+    about REST_AFTER_NS, while the loop goes on."""
+    from geometry_msgs.msg import WrenchStamped
+
+    from mre_control.nodes.common import command_qos
+    from mre_control.nodes.control_path import _Job
+    node = make_node(ros, 'cp_busy')
+    ping = node.path.outlet(WrenchStamped, '/cp_test/ping', command_qos(10))
+    pong = node.path.outlet(WrenchStamped, '/cp_test/pong', command_qos(10))
+    spins = [0]
+    seen: list[int] = []
+
+    def answer(out):                     # ping -> pong -> ping: critical work every round
+        def handler(msg) -> None:
+            spins[0] += 1
+            if spins[0] < 20_000:
+                out.wrench(spins[0], 0.0)
+        return handler
+
+    node.path.subscription(WrenchStamped, '/cp_test/ping', answer(pong), command_qos(10))
+    node.path.subscription(WrenchStamped, '/cp_test/pong', answer(ping), command_qos(10))
+    node.path.subscription(WrenchStamped, '/cp_test/aside',
+                           lambda m: seen.append(spins[0]), command_qos(10),
+                           critical=False)
+    aside = ros.publisher(WrenchStamped, '/cp_test/aside', command_qos(10))
+    assert ros.spin_until(lambda: aside.get_subscription_count() == 1
+                          and ping.get_subscription_count() == 1
+                          and pong.get_subscription_count() == 1)
+    node.path.start()
+    ping.wrench(0, 0.0)
+    assert ros.spin_until(lambda: spins[0] > 100)
+    ran: list[int] = []
+    assert node.path._hub.soon(_Job(node.path, lambda: ran.append(spins[0])))
+    aside.publish(WrenchStamped())
+    assert ros.spin_until(lambda: seen and ran, 5.0)
+    assert 0 < seen[0] < 20_000 and 0 < ran[0] < 20_000    # while the loop still ran
