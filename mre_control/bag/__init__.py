@@ -17,8 +17,9 @@ from .metadata import TopicInfo, read_metadata
 from .repair import repair_bag, scan_mcap
 from .writer import BagWriter, mcap_files
 
-__all__ = ['RECORDER', 'BagWriter', 'TopicInfo', 'default_bag', 'in_process_args', 'mcap_files',
-           'read_metadata', 'record_hook', 'repair_bag', 'run_samples', 'scan_mcap']
+__all__ = ['IN_PROCESS_CHUNK_SIZE', 'RECORDER', 'BagWriter', 'TopicInfo', 'default_bag',
+           'in_process_args', 'mcap_files', 'read_metadata', 'record_hook', 'repair_bag',
+           'run_samples', 'scan_mcap']
 
 
 RECORDER = 'bag_recorder'
@@ -68,23 +69,31 @@ def record_hook(bag: Path | None, out: Path, params_files: Sequence[Path] = (),
     return [(RECORDER, argv)]
 
 
+IN_PROCESS_CHUNK_SIZE = 64 * 1024
+"""MCAP chunk size of a recorder beside the loop in one process [bytes]: closing a chunk
+holds the loop's thread, 0.9 ms for the default 768 KiB (copying it) and about 0.1 ms for
+64 KiB; with 64 KiB the single-process suite missed 7 / 16 / 31 periods in 5 s against
+21 / 23 / 45 (three pairs of runs, docs/benchmarks.md, session 7)."""
+
+
 def in_process_args(argv: Sequence[str], node: str = RECORDER) -> list[str]:
     """The ROS arguments of a recorder's ``argv`` (from :func:`record_hook`) for a
     recorder inside another process (``mre run --single-process``): each ``-p
     name:=value`` scoped to ``node`` (``-p node:name:=value``), so no other node of that
-    process takes it. ValueError for anything but parameters."""
+    process takes it, and ``chunk_size`` :data:`IN_PROCESS_CHUNK_SIZE` unless given.
+    ValueError for anything but parameters."""
     argv = list(argv)
-    if '--ros-args' not in argv:
-        return []
-    rest = argv[argv.index('--ros-args') + 1:]
+    rest = argv[argv.index('--ros-args') + 1:] if '--ros-args' in argv else []
+    if len(rest) % 2:
+        raise ValueError(f'recorder arguments {rest}: a flag without its value')
     out: list[str] = []
     for flag, rule in zip(rest[::2], rest[1::2]):
         if flag not in ('-p', '--param') or ':=' not in rule:
             raise ValueError(f'recorder argument {flag} {rule}: only -p name:=value '
                              'moves into another process')
         out += ['-p', f'{node}:{rule}']
-    if len(rest) % 2:
-        raise ValueError(f'recorder arguments {rest}: a flag without its value')
+    if not any(rule.startswith('chunk_size:=') for rule in rest[1::2]):
+        out += ['-p', f'{node}:chunk_size:={IN_PROCESS_CHUNK_SIZE}']
     return out
 
 

@@ -392,7 +392,7 @@ def test_in_process_args_scope_the_recorders_parameters_to_it(tmp_path):
     from rclpy.context import Context
     from rclpy.node import Node
 
-    from mre_control.bag import in_process_args, record_hook
+    from mre_control.bag import IN_PROCESS_CHUNK_SIZE, in_process_args, record_hook
     [(_, argv)] = record_hook(None, tmp_path / 'out', reliable=True, state_after=['a'])
     scoped = in_process_args(argv)
     assert scoped[0::2] == ['-p'] * (len(scoped) // 2)
@@ -404,6 +404,7 @@ def test_in_process_args_scope_the_recorders_parameters_to_it(tmp_path):
         other = Node('plant_simulator', context=ctx)
         assert rec.declare_parameter('subscribe_reliable', False).value is True
         assert rec.declare_parameter('state_after_nodes', ['x']).value == ['a']
+        assert rec.declare_parameter('chunk_size', 1).value == IN_PROCESS_CHUNK_SIZE
         assert other.declare_parameter('subscribe_reliable', False).value is False
         rec.destroy_node()
         other.destroy_node()
@@ -411,4 +412,5 @@ def test_in_process_args_scope_the_recorders_parameters_to_it(tmp_path):
         rclpy.shutdown(context=ctx)
     with pytest.raises(ValueError, match='only -p'):
         in_process_args(['python', '--ros-args', '-r', 'a:=b'])
-    assert in_process_args(['python', '-m', 'x']) == []
+    assert in_process_args(['python', '--ros-args', '-p', 'chunk_size:=2048']) == [
+        '-p', 'bag_recorder:chunk_size:=2048']
