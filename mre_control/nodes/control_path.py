@@ -11,8 +11,10 @@ otherwise:
 * ``native``: they are taken in C on the same rcl node and served by one thread per
   process (:class:`ControlHub`, shared by every node on the context) that waits in C
   with the GIL released; outputs are published from preallocated C messages. rclpy's
-  executor keeps the parameters, services, timers, /diagnostics and side topics. What
-  this bought is in docs/benchmarks.md (sessions 5 and 6).
+  executor keeps the parameters, services, timers and side topics; the timers made
+  with ``between_samples`` (/diagnostics, the recorder's discovery and chunk flush) only
+  queue their callback for the hub, which runs it right after the loop's messages of a
+  period. What this bought is in docs/benchmarks.md (sessions 5 to 7).
 
 Either way the node's handlers get the same thing: an object with the attributes of the
 message they read (``header.stamp.sec``/``nanosec``, ``name``, ``position``, ...), and
@@ -252,8 +254,11 @@ class ControlHub:
 
     Each round serves the critical readers first (the loop: state to the controller and
     driver, force to the driver, current to the plant), then the deadlines (the plant's
-    next sample, the driver's watchdog), and only in a round with neither the others
-    (the observer node) and the publishes deferred with :meth:`later`.
+    next sample, the driver's watchdog), and only in a round with neither (or after
+    REST_AFTER_NS without one) the others: the observer node's and the recorder's
+    readers, the publishes deferred with :meth:`later`, and one job queued with
+    :meth:`soon` (the nodes' /diagnostics), which waits for the round right after the
+    loop's messages of a period.
     """
 
     def __init__(self, native: Any) -> None:
@@ -319,7 +324,7 @@ class ControlHub:
         while self._jobs:
             job = self._jobs.popleft()
             job.queued = False
-            if job.path.started and not job.path._stopped:    # (a stopped node's: gone)
+            if job.path.active:                 # (a stopped node's job: dropped)
                 return job
         return None
 
@@ -555,6 +560,11 @@ class ControlPath:
     def native(self) -> bool:
         return self._native is not None
 
+    @property
+    def active(self) -> bool:
+        """Started and not stopped."""
+        return self.started and not self._stopped
+
     def locked(self, fn: Callable[..., Any]) -> Callable[..., Any]:
         """``fn`` under the path's lock (native), or ``fn`` itself (rclpy)."""
         if not self.native:
@@ -579,7 +589,7 @@ class ControlPath:
 
         @functools.wraps(fn)
         def run() -> None:
-            if not (self.started and not self._stopped and hub.soon(job)):
+            if not (self.active and hub.soon(job)):
                 with self.lock:
                     fn()
         return run
