@@ -400,11 +400,13 @@ class ControlHub:
             self._flush()
 
     def _timeout(self, timed: list['ControlPath']) -> int:
+        """How long to wait [ns]: until the first deadline less its spin (within the spin
+        the thread polls)."""
         timeout = WAIT_NS
         for path in timed:
             due = path.due()
             if due is not None:
-                timeout = min(timeout, max(0, due - now_ns(path.node)))
+                timeout = min(timeout, max(0, due - now_ns(path.node) - path.spin_ns))
         return timeout
 
     def _rebuild(self) -> tuple[list[_Entry], list['ControlPath']]:
@@ -433,18 +435,23 @@ class ControlHub:
         seen = -1
         entries: list[_Entry] = []
         timed: list[ControlPath] = []
+        rest_bits = 0                           # the non-critical readers' bits
         culprit: ControlPath | None = None
         after_critical = False                  # the last round served the loop
+        self._last_rest = time.monotonic_ns()
         try:
             while not stop.is_set():
                 if self._version != seen:
                     with self.lock:
                         seen = self._version
                         entries, timed = self._rebuild()
+                        rest_bits = sum(1 << i for i, e in enumerate(entries)
+                                        if not e.critical)
                 # With publishes deferred or a job due, only look: they go out once
                 # nothing critical is waiting.
-                timeout = 0 if self._later or (self._jobs and after_critical) \
-                    else self._timeout(timed)
+                timeout = self._timeout(timed)
+                if self._later or (self._jobs and after_critical):
+                    timeout = 0
                 if timeout:     # a wait: the moment right after the loop's work is past
                     after_critical = False
                 if self._jobs:
@@ -458,7 +465,7 @@ class ControlHub:
                 if stop.is_set():
                     return
                 with self.lock:
-                    critical = False
+                    critical = imminent = False
                     for i, entry in enumerate(entries):
                         if entry.critical and mask >> i & 1:
                             critical = True
@@ -466,13 +473,21 @@ class ControlHub:
                             self._take_all(entry, seen)
                     for path in timed if self._version == seen else ():
                         due = path.due()
-                        if due is not None and due <= now_ns(path.node):
+                        if due is None:
+                            continue
+                        left = due - now_ns(path.node)
+                        if left <= 0:
                             critical = True
                             culprit = path
                             path.on_due()
+                        elif left <= path.spin_ns:
+                            imminent = True     # polling for it: the rest waits
                     now = time.monotonic_ns()
-                    if not critical or now - self._last_rest >= REST_AFTER_NS:
-                        # nothing of the loop waits (or the rest waited long enough)
+                    if not (mask & rest_bits or self._later):
+                        self._last_rest = now   # nothing off the loop waits
+                    quiet = not critical and not imminent
+                    if quiet or now - self._last_rest >= REST_AFTER_NS or (
+                            self._jobs and now - self._jobs[0].since >= REST_AFTER_NS):
                         self._last_rest = now
                         for i, entry in enumerate(entries):
                             if not entry.critical and mask >> i & 1:
@@ -481,7 +496,7 @@ class ControlHub:
                         if self._later:
                             culprit = None  # (a failing publish: the hub's, all nodes')
                             self._flush()
-                        job = self._next_job(now, after_critical and not critical)
+                        job = self._next_job(now, after_critical and quiet)
                         if job is not None:
                             culprit = job.path
                             job.fn()
@@ -553,6 +568,7 @@ class ControlPath:
         self._outlets: list[Outlet] = []
         self._due: Callable[[], int | None] | None = None
         self._on_due: Callable[[], None] | None = None
+        self.spin_ns = 0
         self.started = self._stopped = False
         self.error: BaseException | None = None
 
@@ -624,10 +640,16 @@ class ControlPath:
         self._outlets.append(out)
         return out
 
-    def timer(self, due: Callable[[], int | None], callback: Callable[[], None]) -> None:
+    def timer(self, due: Callable[[], int | None], callback: Callable[[], None],
+              spin_ns: int = 0) -> None:
         """Native: call ``callback()`` once the node clock reaches ``due()`` [ns] (None:
-        no deadline), re-reading ``due()`` after every wake-up."""
-        self._due, self._on_due = due, callback
+        no deadline), re-reading ``due()`` after every wake-up. ``spin_ns``: end the timed
+        wait this long before and poll until the time (a timed wait ends 45-70 µs late
+        at p50 here, 160-240 µs at p99; polling, within a microsecond); the work off the
+        critical path waits meanwhile."""
+        if spin_ns < 0:
+            raise ValueError(f'spin_ns={spin_ns}: must be >= 0')
+        self._due, self._on_due, self.spin_ns = due, callback, int(spin_ns)
         if self._hub is not None:
             self._hub.add_timer(self)
 

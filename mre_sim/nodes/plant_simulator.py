@@ -205,7 +205,8 @@ class PlantSimulatorNode(ControlPathNode):
             self._step_timer = self.create_timer(max(period, 1e-3), self._lockstep_check)
         elif self.path.native:
             # The control path's thread wakes at each sample's own time (in C).
-            self.path.timer(self._next_due, self._tick)
+            self.path.timer(self._next_due, self._tick,
+                            spin_ns=round(self.values['sample_spin'] * 1e9))
         else:
             # The timer ticks several times per period and the sample that is due by
             # the wall clock is published: a once-per-period rclpy timer drifts in phase

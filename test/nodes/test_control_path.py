@@ -476,3 +476,36 @@ def test_the_rest_is_served_though_the_loop_never_pauses(native, ros):
     aside.publish(WrenchStamped())
     assert ros.spin_until(lambda: seen and ran, 5.0)
     assert 0 < seen[0] < 20_000 and 0 < ran[0] < 20_000    # while the loop still ran
+
+
+@pytest.mark.parametrize('spin_ms', [0, 150])
+def test_a_spinning_deadline_holds_the_rest_until_it_fires(native, ros, monkeypatch,
+                                                          spin_ms):
+    """``timer(spin_ns=...)``: within the spin before a deadline the hub polls, and work
+    off the critical path waits for the deadline; without a spin it is served at once."""
+    from geometry_msgs.msg import WrenchStamped
+
+    from mre_control.nodes import control_path
+    from mre_control.nodes.common import command_qos, now_ns
+    monkeypatch.setattr(control_path, 'REST_AFTER_NS', 10**10)   # (no starvation rule)
+    node = make_node(ros, f'cp_spin{spin_ms}')
+    order: list[str] = []
+    due_at: list = [None]
+
+    def fire() -> None:
+        order.append('due')
+        due_at[0] = None
+
+    node.path.timer(lambda: due_at[0], fire, spin_ns=spin_ms * 1_000_000)
+    node.path.subscription(WrenchStamped, '/cp_test/spin', lambda m: order.append('rest'),
+                           command_qos(10), critical=False)
+    pub = ros.publisher(WrenchStamped, '/cp_test/spin', command_qos(10))
+    assert ros.spin_until(lambda: pub.get_subscription_count() == 1)
+    node.path.start()
+    with node.path.lock:             # both at once: the deadline 100 ms away, a message
+        due_at[0] = now_ns(node) + 100_000_000
+        pub.publish(WrenchStamped())
+    assert ros.spin_until(lambda: len(order) == 2, 5.0)
+    assert order == (['due', 'rest'] if spin_ms else ['rest', 'due'])
+    with pytest.raises(ValueError, match='spin_ns'):
+        node.path.timer(lambda: None, lambda: None, spin_ns=-1)
