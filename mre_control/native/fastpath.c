@@ -15,6 +15,8 @@
  *   reader.take() -> None | (stamp_ns, names, position, velocity, effort)   joint_state
  *                       | (stamp_ns, fx, fy, fz, tx, ty, tz)                 wrench
  *                       | bytes (the CDR message, as rclpy's raw=True)       serialized
+ *   reader.take_timed() -> None | (bytes, source_ns, received_ns)   serialized: with the
+ *           middleware's send and receive times [ns, system clock; 0: not known]
  *   Writer(owner, publisher_pointer, kind, names=(), frame_id="")
  *   writer.publish_joint_state(stamp_ns, position, velocity, effort)
  *   writer.publish_wrench(stamp_ns, fx, fy, fz, tx, ty, tz)
@@ -373,6 +375,29 @@ static PyObject * reader_take(Reader * self, PyObject * Py_UNUSED(ignored))
                        w->force.y, w->force.z, w->torque.x, w->torque.y, w->torque.z);
 }
 
+static PyObject * reader_take_timed(Reader * self, PyObject * Py_UNUSED(ignored))
+{
+  if (!self->live) {
+    PyErr_SetString(PyExc_RuntimeError, "Reader is destroyed");
+    return NULL;
+  }
+  if (self->kind != KIND_SERIALIZED) {
+    PyErr_SetString(PyExc_ValueError, "take_timed: only a serialized Reader");
+    return NULL;
+  }
+  rmw_message_info_t info = rmw_get_zero_initialized_message_info();
+  rcl_ret_t rc = rcl_take_serialized_message(&self->sub, &self->msg.ser, &info, NULL);
+  if (rc == RCL_RET_SUBSCRIPTION_TAKE_FAILED) {
+    Py_RETURN_NONE;
+  }
+  if (rc != RCL_RET_OK) {
+    return rcl_error("rcl_take_serialized_message", rc);
+  }
+  return Py_BuildValue("(y#LL)", (const char *)self->msg.ser.buffer,
+                       (Py_ssize_t)self->msg.ser.buffer_length,
+                       (long long)info.source_timestamp, (long long)info.received_timestamp);
+}
+
 static PyObject * reader_publisher_count(Reader * self, PyObject * Py_UNUSED(ignored))
 {
   size_t n = 0;
@@ -409,6 +434,8 @@ static PyObject * reader_destroy(Reader * self, PyObject * Py_UNUSED(ignored))
 static PyMethodDef reader_methods[] = {
   {"take", (PyCFunction)reader_take, METH_NOARGS,
    "The oldest message not yet taken, as a tuple, or None."},
+  {"take_timed", (PyCFunction)reader_take_timed, METH_NOARGS,
+   "Serialized: (bytes, source_ns, received_ns) of the oldest message, or None."},
   {"get_publisher_count", (PyCFunction)reader_publisher_count, METH_NOARGS,
    "How many publishers are matched."},
   {"destroy", (PyCFunction)reader_destroy, METH_NOARGS,

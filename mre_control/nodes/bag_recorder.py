@@ -21,7 +21,11 @@ handler (py-spy), ignored SIGINT and SIGTERM and was killed after 10 s, in 1 of 
 
 Transport: with ``MRE_TRANSPORT=native`` the topics are taken as CDR bytes in C and
 written from the node's control-path thread (:mod:`mre_control.nodes.control_path`),
-not through rclpy's executor; the bytes are the same.
+not through rclpy's executor; the bytes are the same. Alone in its process it takes
+them in batches (``batch_period``); each message's log time is the middleware's receive
+time and its publish time the send time (as rosbag2 records them), and each round's
+messages are written in log-time order. On rclpy, and with ``use_sim_time``, both are
+the node clock's time when the message is handled.
 
 Crash safety: closed chunks reach the OS at once and a chunk is closed at least every
 ``flush_interval`` seconds, so SIGKILL loses at most that much. Started again on the same
@@ -171,6 +175,8 @@ class BagRecorder(ControlPathNode):
                 f'continuing an existing bag: {self.writer.repaired.summary()}')
         self.params = p
         self.topics: dict[str, _Topic] = {}
+        self._pending: list[tuple[int, int, _Topic, bytes]] = []
+        self.path.after_round(self._write_pending)
         self._exclude = [re.compile(x) for x in p['exclude_regex'] if x]
         self._include = [re.compile(x) for x in p['regex'] if x]
         self._now: Callable[[], int] = (
@@ -197,6 +203,7 @@ class BagRecorder(ControlPathNode):
         if p['diagnostics_period'] > 0:
             self.create_timer(p['diagnostics_period'], self.publish_diagnostics,
                               between_samples=True)
+        self.path.take_in_batches(round(p['batch_period'] * 1e9))
         self.path.start()
         what = ', '.join(p['topics'] + [f're:{r}' for r in p['regex']]) or 'all'
         self.get_logger().info(f'recording into {self.writer.path} '
@@ -234,6 +241,12 @@ class BagRecorder(ControlPathNode):
              (0.01, 60.0)),
             ('qos_depth', 1000, 'History depth of the recording subscriptions [messages].',
              (1, 100000)),
+            ('batch_period', 0.005, 'Alone in its process on the native transport, take '
+             'the messages in batches, waiting this long after each [s]: a wake-up per '
+             'message cost a fifth of a core at the suite\'s 7000 messages/s. Log times '
+             'stay the middleware\'s receive times (publish times its send times), so '
+             'the bag does not show the batching. 0: each message at once.',
+             (0.0, 1.0)),
             ('compression', 'none', 'MCAP chunk compression: none, zstd or lz4.'),
             ('chunk_size', 768 * 1024, 'MCAP chunk size [bytes].', (1024, 1 << 30)),
             ('flush_interval', 1.0, 'Close and write the open chunk at least this often '
@@ -353,33 +366,54 @@ class BagRecorder(ControlPathNode):
         topic.reliable = qos.reliability == ReliabilityPolicy.RELIABLE
         if not early:
             self._register(topic)
-        writer, now, register = self.writer, self._now, self._register
-
+        now, pending, store = self._now, self._pending, self._store
+        wall = not self.params['use_sim_time']
+        later = self.path.native         # written at the end of the hub's round
         topic.track_gaps = name in self.params['gap_topics']
 
-        def on_message(data: bytes, topic: _Topic = topic) -> None:
-            stamp = now()
+        def on_message(item: tuple[bytes, int, int], topic: _Topic = topic) -> None:
+            data, sent, received = item
+            # as rosbag2: log time = receive time, publish time = send time (the
+            # middleware's, on the system clock; else this node's clock now)
+            stamp = received if received > 0 and wall else now()
             topic.received += 1
             if topic.track_gaps:
                 topic.note_stamp(data)
-            try:
-                if not topic.registered:     # first message of an early subscription
-                    register(topic)
-                writer.write(topic.name, data, stamp)
-            except Exception:  # noqa: BLE001 - count it, keep recording the rest
-                topic.dropped += 1
-                return
-            topic.stored += 1
+            message = (stamp, sent if sent > 0 and wall else stamp, topic, data)
+            if later:
+                pending.append(message)
+            else:
+                store(message)
 
         # (no message-lost event callbacks: see the module doc; not critical: beside the
         # loop in one process, the loop's messages are served first)
         topic.sub = self.path.subscription(cls, name, on_message, qos, raw=True,
-                                          critical=False)
+                                          critical=False, timed=True)
         self.topics[name] = topic
         self.get_logger().info(
             f'recording {name} [{topic.type}] '
             f'{"reliable" if topic.reliable else "best effort"}, depth {depth}'
             f'{" (subscribed before its publishers)" if early else ""}')
+
+    def _store(self, message: tuple[int, int, _Topic, bytes]) -> None:
+        log_time, publish_time, topic, data = message
+        try:
+            if not topic.registered:     # first message of an early subscription
+                self._register(topic)
+            self.writer.write(topic.name, data, log_time, publish_time=publish_time)
+        except Exception:  # noqa: BLE001 - count it, keep recording the rest
+            topic.dropped += 1
+            return
+        topic.stored += 1
+
+    def _write_pending(self) -> None:
+        """After the hub's round: what its readers gave, in log-time order (a round
+        takes each topic's messages in turn), so the file stays in log-time order."""
+        if self._pending:
+            pending = sorted(self._pending, key=lambda m: m[0])
+            self._pending.clear()
+            for message in pending:
+                self._store(message)
 
     # -- diagnostics --------------------------------------------------------------------
     def stats(self) -> dict[str, dict[str, int]]:

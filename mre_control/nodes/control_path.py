@@ -218,12 +218,14 @@ class Outlet:
 class _Entry:
     """A reader the hub serves: whose it is, what it reads, who handles it, and whether
     it is on the loop's critical path."""
-    __slots__ = ('path', 'reader', 'view', 'callback', 'critical')
+    __slots__ = ('path', 'reader', 'view', 'callback', 'critical', 'take')
 
     def __init__(self, path: 'ControlPath', reader: Any, view: Callable[[Any], Any],
-                 callback: Callable[[Any], None], critical: bool = True) -> None:
+                 callback: Callable[[Any], None], critical: bool = True,
+                 timed: bool = False) -> None:
         self.path, self.reader, self.view, self.callback = path, reader, view, callback
         self.critical = critical
+        self.take = reader.take_timed if timed else reader.take
 
 
 class _Job:
@@ -384,8 +386,10 @@ class ControlHub:
         calling thread under the lock (before :meth:`remove`, which drops them)."""
         with self.lock:
             for entry in [e for e in self._entries if e.path is path]:
-                while (t := entry.reader.take()) is not None:
+                while (t := entry.take()) is not None:
                     entry.callback(entry.view(t))
+            if path.round_end is not None:
+                path.round_end()
 
     def _halt(self) -> None:
         """Stop the thread; what it deferred is published (the recording loses nothing)."""
@@ -427,7 +431,7 @@ class ControlHub:
     def _take_all(self, entry: _Entry, seen: int) -> None:
         """Hand every waiting message of ``entry`` to its handler (until what is served
         changes: a handler that stopped a node)."""
-        while self._version == seen and (t := entry.reader.take()) is not None:
+        while self._version == seen and (t := entry.take()) is not None:
             entry.callback(entry.view(t))
 
     def _serve(self, stop: threading.Event) -> None:
@@ -436,6 +440,7 @@ class ControlHub:
         entries: list[_Entry] = []
         timed: list[ControlPath] = []
         rest_bits = 0                           # the non-critical readers' bits
+        batch = 0                               # [ns] every path served takes batches
         culprit: ControlPath | None = None
         after_critical = False                  # the last round served the loop
         self._last_rest = time.monotonic_ns()
@@ -447,6 +452,10 @@ class ControlHub:
                         entries, timed = self._rebuild()
                         rest_bits = sum(1 << i for i, e in enumerate(entries)
                                         if not e.critical)
+                        paths = {id(e.path): e.path for e in entries}
+                        paths.update({id(p): p for p in timed})
+                        batch = min((p.batch_ns for p in paths.values()), default=0) \
+                            if all(p.batch_ns for p in paths.values()) else 0
                 # With publishes deferred or a job due, only look: they go out once
                 # nothing critical is waiting.
                 timeout = self._timeout(timed)
@@ -489,10 +498,17 @@ class ControlHub:
                     if quiet or now - self._last_rest >= REST_AFTER_NS or (
                             self._jobs and now - self._jobs[0].since >= REST_AFTER_NS):
                         self._last_rest = now
+                        ended: list[ControlPath] = []
                         for i, entry in enumerate(entries):
                             if not entry.critical and mask >> i & 1:
                                 culprit = entry.path
                                 self._take_all(entry, seen)
+                                if entry.path.round_end is not None and \
+                                        entry.path not in ended:
+                                    ended.append(entry.path)
+                        for path in ended:
+                            culprit = path
+                            path.round_end()
                         if self._later:
                             culprit = None  # (a failing publish: the hub's, all nodes')
                             self._flush()
@@ -502,6 +518,8 @@ class ControlHub:
                             job.fn()
                     after_critical = critical
                     culprit = None
+                if batch and mask:      # a recorder alone: let messages gather
+                    stop.wait(batch / 1e9)
         except Exception as exc:  # noqa: BLE001 - reported, and the node ends
             paths = [culprit] if culprit is not None else (
                 list({id(e.path): e.path for e in entries}.values()) + timed)
@@ -569,6 +587,9 @@ class ControlPath:
         self._due: Callable[[], int | None] | None = None
         self._on_due: Callable[[], None] | None = None
         self.spin_ns = 0
+        self.batch_ns = 0
+        self.round_end: Callable[[], None] | None = None
+        self._rclpy_subs: list[tuple[Any, Callable[[Any], None]]] = []
         self.started = self._stopped = False
         self.error: BaseException | None = None
 
@@ -611,14 +632,22 @@ class ControlPath:
         return run
 
     def subscription(self, msg_type: Any, topic: str, callback: Callable[[Any], None],
-                     qos: QoSProfile, raw: bool = False, critical: bool = True) -> Any:
+                     qos: QoSProfile, raw: bool = False, critical: bool = True,
+                     timed: bool = False) -> Any:
         """A control-path input: ``callback(msg)`` for every message (``raw``: its CDR
-        bytes, any message type; ``critical=False``: off the loop's critical path, served
-        after it, see :class:`ControlHub`). Returns the reader (``get_publisher_count()``,
+        bytes, any message type; ``raw`` and ``timed``: ``(bytes, sent_ns, received_ns)``,
+        the middleware's send and receive times on the system clock, 0 where not known,
+        as on rclpy; ``critical=False``: off the loop's critical path, served after it,
+        see :class:`ControlHub`). Returns the reader (``get_publisher_count()``,
         ``destroy()``), or rclpy's subscription."""
+        if timed and not raw:
+            raise ValueError('timed: only a raw subscription')
         hub = self._hub
         if hub is None or hub.full() or (not raw and msg_type not in KINDS):
-            return self.node.create_subscription(msg_type, topic, callback, qos, raw=raw)
+            handler = (lambda data: callback((data, 0, 0))) if timed else callback
+            sub = self.node.create_subscription(msg_type, topic, handler, qos, raw=raw)
+            self._rclpy_subs.append((sub, handler))
+            return sub
         extra: dict[str, Any] = {}
         if raw:
             from rclpy.type_support import check_for_type_support
@@ -628,7 +657,7 @@ class ControlPath:
         reader = self._native.Reader(
             self.node, self.node.handle.pointer, kind, topic,
             qos.reliability == ReliabilityPolicy.RELIABLE, int(qos.depth), **extra)
-        hub.add(_Entry(self, reader, VIEWS[kind], callback, critical))
+        hub.add(_Entry(self, reader, VIEWS[kind], callback, critical, timed))
         return reader
 
     def outlet(self, msg_type: Any, topic: str, qos: QoSProfile, names: Sequence[str] = (),
@@ -676,11 +705,40 @@ class ControlPath:
         self.node.exit_code = 1
         self.node.finished = True
 
+    def after_round(self, fn: Callable[[], None]) -> None:
+        """Native: ``fn()`` after each round of the hub that served this path's
+        non-critical readers (and after :meth:`drain`): a handler may gather what a
+        round gives and act on it once (the recorder writes it in log-time order)."""
+        self.round_end = fn
+
+    def take_in_batches(self, period_ns: int) -> None:
+        """Native: where the hub serves only paths that take batches (a recorder alone
+        in its process), it waits ``period_ns`` after each round that took messages, so
+        they are taken several at a time: a wake-up per message cost the recorder's
+        process a fifth of a core (docs/benchmarks.md, session 7). Beside the loop in
+        one process it has no effect. 0: each message at once."""
+        if period_ns < 0:
+            raise ValueError(f'period_ns={period_ns}: must be >= 0')
+        self.batch_ns = int(period_ns)
+        if self._hub is not None:
+            self._hub.changed()
+
     def drain(self) -> None:
-        """Native: serve what waits in this path's readers now (before :meth:`stop`,
-        which drops it), on the calling thread."""
+        """Serve what waits in this path's readers now, on the calling thread (before
+        :meth:`stop`, which drops it; at shutdown, when no executor spins any more)."""
         if self._hub is not None and not self._stopped:
             self._hub.drain(self)
+        with self.lock:
+            for sub, handler in self._rclpy_subs:
+                while True:
+                    try:
+                        with sub.handle:     # (as rclpy's executor takes a message)
+                            got = sub.handle.take_message(sub.msg_type, sub.raw)
+                    except Exception:  # noqa: BLE001 - destroyed, or the context is down
+                        break
+                    if got is None:
+                        break
+                    handler(got[0])
 
     def stop(self) -> None:
         """Stop serving this node and destroy its readers (idempotent); the outlets

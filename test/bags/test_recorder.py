@@ -414,3 +414,55 @@ def test_in_process_args_scope_the_recorders_parameters_to_it(tmp_path):
         in_process_args(['python', '--ros-args', '-r', 'a:=b'])
     assert in_process_args(['python', '--ros-args', '-p', 'chunk_size:=2048']) == [
         '-p', 'bag_recorder:chunk_size:=2048']
+
+
+def test_batched_takes_keep_receive_times_and_log_time_order(ros_context, executor, helpers,
+                                                            tmp_path):
+    """Native transport, alone on its hub: the recorder takes its messages in batches
+    (batch_period), yet a message's log time is the middleware's receive time and its
+    publish time the send time (as rosbag2), not the batch's, and the file stays in
+    log-time order across topics."""
+    from mcap.reader import make_reader
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import JointState
+
+    from mre_control.bag import mcap_files
+    talker = Node('talker', context=ros_context)
+    pubs = [talker.create_publisher(JointState, f'/t/batch{i}', QoSProfile(depth=100))
+            for i in range(2)]
+    executor.add_node(talker)
+    rec = _recorder(ros_context, tmp_path / 'bag', regex=['^/t/'], batch_period=0.05)
+    if not rec.path.native:
+        rec.close()
+        rec.destroy_node()
+        pytest.skip('the native transport is not built here')
+    executor.add_node(rec)
+    assert helpers.spin_until(executor, lambda: len(rec.topics) == 2 and all(
+        p.get_subscription_count() for p in pubs), 10)
+    helpers.spin_for(executor, 0.5)
+    sent: dict[tuple[str, int], int] = {}
+    for k in range(100):
+        for i, pub in enumerate(pubs):
+            msg = JointState(position=[float(k)])
+            sent[(f'/t/batch{i}', k)] = time.time_ns()
+            pub.publish(msg)
+        time.sleep(0.002)
+    assert helpers.spin_until(executor, lambda: all(
+        st['stored'] == 100 for st in rec.stats().values()), 5)
+    rec.close()
+    rec.destroy_node()
+    from mre_control.bag.schemas import typestore
+    ts = typestore()
+    logs, delays = [], []
+    with open(mcap_files(tmp_path / 'bag')[0], 'rb') as f:
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            k = int(ts.deserialize_cdr(message.data, 'sensor_msgs/msg/JointState').position[0])
+            t_sent = sent[(channel.topic, k)]
+            assert t_sent - 1_000_000 <= message.publish_time <= message.log_time
+            delays.append(message.log_time - t_sent)
+            logs.append(message.log_time)
+    assert len(logs) == 200
+    assert np.all(np.diff(logs) >= 0)              # file order is log-time order
+    # received within milliseconds of sending: not when a 50 ms batch was taken
+    assert np.median(delays) < 5_000_000 and max(delays) < 25_000_000, max(delays)

@@ -324,3 +324,32 @@ def test_wake_ends_a_wait_from_another_thread_and_a_wake_before_it_too(fp, ros):
     with pytest.raises(RuntimeError, match='destroyed'):
         ws.wake()
     rd.destroy()
+
+
+def test_take_timed_gives_the_middlewares_send_and_receive_times(fp, ros):
+    """A serialized Reader's ``take_timed``: the CDR bytes with the send and receive
+    times of the middleware [ns, system clock]; a typed Reader refuses it."""
+    from rclpy.type_support import check_for_type_support
+    from sensor_msgs.msg import JointState
+    node = ros.helper
+    check_for_type_support(JointState)
+    rd = fp.Reader(node, node.handle.pointer, 'serialized', '/fp_test/timed', True, 10,
+                   type_support=JointState._TYPE_SUPPORT)
+    pub = node.create_publisher(JointState, '/fp_test/timed', qos(True))
+    matched(ros, pub)
+    before = time.time_ns()
+    pub.publish(JointState(position=[1.0]))
+    got = None
+    deadline = time.monotonic() + 5
+    while got is None and time.monotonic() < deadline:
+        got = rd.take_timed()
+    after = time.time_ns()
+    assert got is not None
+    data, sent, received = got
+    assert isinstance(data, bytes) and len(data) > 4
+    assert before - 1_000_000 <= sent <= received <= after + 1_000_000
+    typed = reader(fp, ros, 'joint_state', '/fp_test/timed2')
+    with pytest.raises(ValueError, match='take_timed'):
+        typed.take_timed()
+    rd.destroy()
+    typed.destroy()
