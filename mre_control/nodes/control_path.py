@@ -277,6 +277,7 @@ class ControlHub:
         self._shared = False                    # serving more than one node
         self._jobs: collections.deque[_Job] = collections.deque()   # between samples
         self._last_rest = 0                     # monotonic time the rest was last served
+        self._culprit: ControlPath | None = None    # whose handler runs (to blame)
 
     @property
     def serving(self) -> bool:
@@ -435,15 +436,16 @@ class ControlHub:
             entry.callback(entry.view(t))
 
     def _serve(self, stop: threading.Event) -> None:
+        """The thread: wait, then serve a round under the lock, until ``stop``."""
         fine_timer_slack()
         seen = -1
         entries: list[_Entry] = []
         timed: list[ControlPath] = []
         rest_bits = 0                           # the non-critical readers' bits
         batch = 0                               # [ns] every path served takes batches
-        culprit: ControlPath | None = None
         after_critical = False                  # the last round served the loop
         self._last_rest = time.monotonic_ns()
+        self._culprit = None
         try:
             while not stop.is_set():
                 if self._version != seen:
@@ -452,20 +454,8 @@ class ControlHub:
                         entries, timed = self._rebuild()
                         rest_bits = sum(1 << i for i, e in enumerate(entries)
                                         if not e.critical)
-                        paths = {id(e.path): e.path for e in entries}
-                        paths.update({id(p): p for p in timed})
-                        batch = min((p.batch_ns for p in paths.values()), default=0) \
-                            if all(p.batch_ns for p in paths.values()) else 0
-                # With publishes deferred or a job due, only look: they go out once
-                # nothing critical is waiting.
-                timeout = self._timeout(timed)
-                if self._later or (self._jobs and after_critical):
-                    timeout = 0
-                if timeout:     # a wait: the moment right after the loop's work is past
-                    after_critical = False
-                if self._jobs:
-                    timeout = min(timeout, max(0, self._jobs[0].since + REST_AFTER_NS
-                                               - time.monotonic_ns()))
+                        batch = _batch_ns(entries, timed)
+                timeout, after_critical = self._wait_ns(timed, after_critical)
                 if self._waitset is None:
                     mask = 0
                     self._kick.wait(timeout / 1e9)
@@ -474,59 +464,103 @@ class ControlHub:
                 if stop.is_set():
                     return
                 with self.lock:
-                    critical = imminent = False
-                    for i, entry in enumerate(entries):
-                        if entry.critical and mask >> i & 1:
-                            critical = True
-                            culprit = entry.path
-                            self._take_all(entry, seen)
-                    for path in timed if self._version == seen else ():
-                        due = path.due()
-                        if due is None:
-                            continue
-                        left = due - now_ns(path.node)
-                        if left <= 0:
-                            critical = True
-                            culprit = path
-                            path.on_due()
-                        elif left <= path.spin_ns:
-                            imminent = True     # polling for it: the rest waits
-                    now = time.monotonic_ns()
-                    if not (mask & rest_bits or self._later):
-                        self._last_rest = now   # nothing off the loop waits
-                    quiet = not critical and not imminent
-                    if quiet or now - self._last_rest >= REST_AFTER_NS or (
-                            self._jobs and now - self._jobs[0].since >= REST_AFTER_NS):
-                        self._last_rest = now
-                        ended: list[ControlPath] = []
-                        for i, entry in enumerate(entries):
-                            if not entry.critical and mask >> i & 1:
-                                culprit = entry.path
-                                self._take_all(entry, seen)
-                                if entry.path.round_end is not None and \
-                                        entry.path not in ended:
-                                    ended.append(entry.path)
-                        for path in ended:
-                            culprit = path
-                            path.round_end()
-                        if self._later:
-                            culprit = None  # (a failing publish: the hub's, all nodes')
-                            self._flush()
-                        job = self._next_job(now, after_critical and quiet)
-                        if job is not None:
-                            culprit = job.path
-                            job.fn()
-                    after_critical = critical
-                    culprit = None
+                    after_critical = self._round(entries, timed, mask, seen, rest_bits,
+                                                 after_critical)
+                    self._culprit = None
                 if batch and mask:      # a recorder alone: let messages gather
                     stop.wait(batch / 1e9)
         except Exception as exc:  # noqa: BLE001 - reported, and the node ends
+            culprit = self._culprit
             paths = [culprit] if culprit is not None else (
                 list({id(e.path): e.path for e in entries}.values()) + timed)
             if stop.is_set() or not all(p.node.context.ok() for p in paths):
                 return             # the context went down under a wait: a clean stop
             for path in paths:
                 path.failed(exc)
+
+    def _wait_ns(self, timed: list['ControlPath'], after_critical: bool
+                 ) -> tuple[int, bool]:
+        """How long the next wait may last [ns], and whether the round after it still
+        follows the loop's work at once. With publishes deferred or a job due after the
+        loop's work, only look: they go out once nothing critical is waiting."""
+        timeout = self._timeout(timed)
+        if self._later or (self._jobs and after_critical):
+            timeout = 0
+        if timeout:             # a wait: the moment right after the loop's work is past
+            after_critical = False
+        if self._jobs:
+            timeout = min(timeout, max(0, self._jobs[0].since + REST_AFTER_NS
+                                       - time.monotonic_ns()))
+        return timeout, after_critical
+
+    def _round(self, entries: list[_Entry], timed: list['ControlPath'], mask: int,
+               seen: int, rest_bits: int, after_critical: bool) -> bool:
+        """Under the lock: the critical readers, the deadlines, then (in a quiet round,
+        or when it has waited REST_AFTER_NS) the rest; True if the loop had work."""
+        critical = False
+        for i, entry in enumerate(entries):
+            if entry.critical and mask >> i & 1:
+                critical = True
+                self._culprit = entry.path
+                self._take_all(entry, seen)
+        fired, imminent = self._deadlines(timed if self._version == seen else [])
+        critical = critical or fired
+        now = time.monotonic_ns()
+        if not (mask & rest_bits or self._later):
+            self._last_rest = now           # nothing off the loop waits
+        quiet = not critical and not imminent
+        if quiet or now - self._last_rest >= REST_AFTER_NS or (
+                self._jobs and now - self._jobs[0].since >= REST_AFTER_NS):
+            self._last_rest = now
+            self._rest(entries, mask, seen, now, after_critical and quiet)
+        return critical
+
+    def _deadlines(self, timed: list['ControlPath']) -> tuple[bool, bool]:
+        """Fire the deadlines that are due; (any fired, any within its spin)."""
+        fired = imminent = False
+        for path in timed:
+            due = path.due()
+            if due is None:
+                continue
+            left = due - now_ns(path.node)
+            if left <= 0:
+                fired = True
+                self._culprit = path
+                path.on_due()
+            elif left <= path.spin_ns:
+                imminent = True             # polling for it: the rest waits
+        return fired, imminent
+
+    def _rest(self, entries: list[_Entry], mask: int, seen: int, now: int,
+              loop_done: bool) -> None:
+        """The work off the critical path: non-critical readers (then their paths'
+        ``after_round``), deferred publishes, one job."""
+        ended: list[ControlPath] = []
+        for i, entry in enumerate(entries):
+            if not entry.critical and mask >> i & 1:
+                self._culprit = entry.path
+                self._take_all(entry, seen)
+                if entry.path.round_end is not None and entry.path not in ended:
+                    ended.append(entry.path)
+        for path in ended:
+            self._culprit = path
+            path.round_end()            # type: ignore[misc]
+        if self._later:
+            self._culprit = None        # (a failing publish: the hub's, all nodes')
+            self._flush()
+        job = self._next_job(now, loop_done)
+        if job is not None:
+            self._culprit = job.path
+            job.fn()
+
+
+def _batch_ns(entries: list[_Entry], timed: list['ControlPath']) -> int:
+    """The batch period of a hub whose every path takes batches [ns]; else 0."""
+    paths = {id(e.path): e.path for e in entries}
+    paths.update({id(p): p for p in timed})
+    if not paths or not all(p.batch_ns for p in paths.values()):
+        return 0
+    return min(p.batch_ns for p in paths.values())
 
 
 def fine_timer_slack() -> None:
