@@ -33,6 +33,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 import rclpy
+from rclpy.clock import ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -110,9 +111,17 @@ def set_stamp(stamp: Any, ns: int) -> None:
     stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
 
 
+_ROS_TIME = ClockType.ROS_TIME
+
+
 def now_ns(node: Node) -> int:
-    """The node clock's time [ns]."""
-    return node.get_clock().now().nanoseconds
+    """The node clock's time [ns]. A ROS-time clock without simulated time active reads
+    the system clock, as rcl would (0.8 instead of 4.4 µs a call through ``now()``;
+    the hub reads it for each timed path in every round)."""
+    clock = node.get_clock()
+    if clock.clock_type == _ROS_TIME and not clock.ros_time_is_active:
+        return time.time_ns()
+    return clock.now().nanoseconds
 
 
 def all_finite(values: Iterable[float]) -> bool:

@@ -224,3 +224,32 @@ def test_status_message_updates_in_place_and_follows_new_keys():
         node.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)
+
+
+def test_now_ns_reads_the_node_clock_real_or_simulated():
+    """now_ns: the system clock's time for a ROS-time clock without simulated time (as
+    the clock's own now()), the simulated time once use_sim_time is on (0 before the
+    first /clock message)."""
+    pytest.importorskip('rclpy')
+    import time
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from mre_control.nodes.common import now_ns
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        node = Node('now_ns_test', context=ctx)
+        before = node.get_clock().now().nanoseconds
+        got = now_ns(node)
+        assert before <= got <= node.get_clock().now().nanoseconds
+        assert abs(got - time.time_ns()) < 50_000_000
+        node.set_parameters([Parameter('use_sim_time', value=True)])
+        assert node.get_clock().ros_time_is_active
+        assert now_ns(node) == node.get_clock().now().nanoseconds == 0
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
