@@ -366,9 +366,8 @@ class BagRecorder(ControlPathNode):
         topic.reliable = qos.reliability == ReliabilityPolicy.RELIABLE
         if not early:
             self._register(topic)
-        now, pending, store = self._now, self._pending, self._store
+        now, pending = self._now, self._pending
         wall = not self.params['use_sim_time']
-        later = self.path.native         # written at the end of the hub's round
         topic.track_gaps = name in self.params['gap_topics']
 
         def on_message(item: tuple[bytes, int, int], topic: _Topic = topic) -> None:
@@ -379,11 +378,8 @@ class BagRecorder(ControlPathNode):
             topic.received += 1
             if topic.track_gaps:
                 topic.note_stamp(data)
-            message = (stamp, sent if sent > 0 and wall else stamp, topic, data)
-            if later:
-                pending.append(message)
-            else:
-                store(message)
+            # written after the round (path.after_round), in log-time order
+            pending.append((stamp, sent if sent > 0 and wall else stamp, topic, data))
 
         # (no message-lost event callbacks: see the module doc; not critical: beside the
         # loop in one process, the loop's messages are served first)
@@ -407,8 +403,9 @@ class BagRecorder(ControlPathNode):
         topic.stored += 1
 
     def _write_pending(self) -> None:
-        """After the hub's round: what its readers gave, in log-time order (a round
-        takes each topic's messages in turn), so the file stays in log-time order."""
+        """After a round (``path.after_round``): what the readers gave, in log-time
+        order (a round takes each topic's messages in turn), so the file stays in
+        log-time order."""
         if self._pending:
             pending = sorted(self._pending, key=lambda m: m[0])
             self._pending.clear()

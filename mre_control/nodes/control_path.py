@@ -387,8 +387,7 @@ class ControlHub:
         calling thread under the lock (before :meth:`remove`, which drops them)."""
         with self.lock:
             for entry in [e for e in self._entries if e.path is path]:
-                while (t := entry.take()) is not None:
-                    entry.callback(entry.view(t))
+                self._take_all(entry, self._version)
             if path.round_end is not None:
                 path.round_end()
 
@@ -426,7 +425,7 @@ class ControlHub:
                                                  [e.reader for e in entries])
         self._kick.clear()
         timed = [p for p in self._timed if p.started]
-        self._shared = len({id(e.path) for e in entries} | {id(p) for p in timed}) > 1
+        self._shared = len(_served(entries, timed)) > 1
         return entries, timed
 
     def _take_all(self, entry: _Entry, seen: int) -> None:
@@ -483,9 +482,8 @@ class ControlHub:
         """How long the next wait may last [ns], and whether the round after it still
         follows the loop's work at once. With publishes deferred or a job due after the
         loop's work, only look: they go out once nothing critical is waiting."""
-        timeout = self._timeout(timed)
-        if self._later or (self._jobs and after_critical):
-            timeout = 0
+        timeout = (0 if self._later or (self._jobs and after_critical)
+                   else self._timeout(timed))
         if timeout:             # a wait: the moment right after the loop's work is past
             after_critical = False
         if self._jobs:
@@ -554,13 +552,19 @@ class ControlHub:
             job.fn()
 
 
-def _batch_ns(entries: list[_Entry], timed: list['ControlPath']) -> int:
-    """The batch period of a hub whose every path takes batches [ns]; else 0."""
+def _served(entries: list[_Entry], timed: list['ControlPath']) -> list['ControlPath']:
+    """The paths a hub serves: with readers or a deadline, each once."""
     paths = {id(e.path): e.path for e in entries}
     paths.update({id(p): p for p in timed})
-    if not paths or not all(p.batch_ns for p in paths.values()):
+    return list(paths.values())
+
+
+def _batch_ns(entries: list[_Entry], timed: list['ControlPath']) -> int:
+    """The batch period of a hub whose every path takes batches [ns]; else 0."""
+    paths = _served(entries, timed)
+    if not paths or not all(p.batch_ns for p in paths):
         return 0
-    return min(p.batch_ns for p in paths.values())
+    return min(p.batch_ns for p in paths)
 
 
 def fine_timer_slack() -> None:
@@ -678,7 +682,10 @@ class ControlPath:
             raise ValueError('timed: only a raw subscription')
         hub = self._hub
         if hub is None or hub.full() or (not raw and msg_type not in KINDS):
-            handler = (lambda data: callback((data, 0, 0))) if timed else callback
+            def handler(msg: Any) -> None:     # each message a round of its own
+                callback((msg, 0, 0) if timed else msg)
+                if self.round_end is not None:
+                    self.round_end()
             sub = self.node.create_subscription(msg_type, topic, handler, qos, raw=raw)
             self._rclpy_subs.append((sub, handler))
             return sub
@@ -740,9 +747,11 @@ class ControlPath:
         self.node.finished = True
 
     def after_round(self, fn: Callable[[], None]) -> None:
-        """Native: ``fn()`` after each round of the hub that served this path's
-        non-critical readers (and after :meth:`drain`): a handler may gather what a
-        round gives and act on it once (the recorder writes it in log-time order)."""
+        """``fn()`` after each round of the hub that served this path's non-critical
+        readers (and after :meth:`drain`), and after each message of a subscription
+        rclpy serves (the rclpy transport, or a reader the hub had no room for): a
+        handler may gather what a round gives and act on it once (the recorder writes
+        it in log-time order)."""
         self.round_end = fn
 
     def take_in_batches(self, period_ns: int) -> None:

@@ -509,3 +509,29 @@ def test_a_spinning_deadline_holds_the_rest_until_it_fires(native, ros, monkeypa
     assert order == (['due', 'rest'] if spin_ms else ['rest', 'due'])
     with pytest.raises(ValueError, match='spin_ns'):
         node.path.timer(lambda: None, lambda: None, spin_ns=-1)
+
+
+@pytest.mark.parametrize('room', [True, False])
+def test_after_round_follows_the_messages_however_they_are_served(native, ros, monkeypatch,
+                                                                   room):
+    """``after_round``: after the hub's round that served the reader, and after each
+    message of a subscription rclpy serves because the hub had no room for it."""
+    from geometry_msgs.msg import WrenchStamped
+
+    from mre_control.nodes import control_path
+    from mre_control.nodes.common import command_qos
+    if not room:
+        monkeypatch.setattr(control_path, 'MAX_READERS', 0)
+    node = make_node(ros, f'cp_round{int(room)}')
+    events: list[str] = []
+    node.path.after_round(lambda: events.append('end'))
+    sub = node.path.subscription(WrenchStamped, f'/cp_test/round{int(room)}',
+                                 lambda m: events.append('msg'), command_qos(10),
+                                 critical=False)
+    assert hasattr(sub, 'take') is room          # a native reader, or rclpy's
+    node.path.start()
+    pub = ros.publisher(WrenchStamped, f'/cp_test/round{int(room)}', command_qos(10))
+    assert ros.spin_until(lambda: pub.get_subscription_count() == 1)
+    pub.publish(WrenchStamped())
+    assert ros.spin_until(lambda: 'end' in events)
+    assert events[:2] == ['msg', 'end']
