@@ -48,16 +48,26 @@ def test_core_reproduces_the_recorded_outputs(golden):
                                       err_msg=f'{bag.name}: {name}: {RERECORD}')
 
 
+CROSS_MACHINE_RTOL = 1e-9
+"""How close a committed bag and a fresh offline run must be, relative to each column's
+peak: numpy's sin and cos differ in the last bit between CPUs (its AVX-512 code against
+libm's elsewhere), so a random road recorded on one machine is 1 ulp off on another
+(seen: 3.9e-18 m in zr, 1.7e-12 A in the current, bags made on a Xeon, run on an EPYC).
+A change to the control math moves the columns by far more."""
+
+
 def test_bag_columns_equal_the_offline_run(golden):
     bag, cfg, cols = golden
     sim = simulate(cfg).columns
     np.testing.assert_allclose(cols['t'], sim['t'], rtol=0, atol=1e-12)
     for name in COLUMNS:
         if name != 't':
-            np.testing.assert_array_equal(cols[name], sim[name],
-                                          err_msg=f'{bag.name}: {name}: {RERECORD}')
+            peak = float(np.max(np.abs(cols[name]))) if cols[name].size else 0.0
+            np.testing.assert_allclose(cols[name], sim[name], rtol=0,
+                                       atol=CROSS_MACHINE_RTOL * peak,
+                                       err_msg=f'{bag.name}: {name}: {RERECORD}')
     # the state carries the current held over the previous period
-    np.testing.assert_array_equal(cols['applied_current'][1:], sim['current'][:-1])
+    np.testing.assert_array_equal(cols['applied_current'][1:], cols['current'][:-1])
 
 
 def test_generator_reproduces_the_committed_bags(tmp_path):
