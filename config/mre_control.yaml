@@ -67,7 +67,7 @@ plant_simulator:
     substeps: 1
     # Real time on the rclpy transport: wall-clock timer ticks per control period [-]; the sample due by the clock is published at the first tick after its time (the native transport wakes at each sample's time instead) (structural). (range [1, 100]; read-only)
     ticks_per_period: 4
-    # Real time on the native transport: end the wait for each sample's time this long before it and poll until it [s], so the sample is taken on time (a timed wait ended 45-70 µs late at p50 and 160-240 µs at p99 on the 2-core VM; polling within a microsecond). Costs up to this much CPU per period; 0: a timed wait only (structural). (range [0.0, 0.001]; read-only)
+    # Real time on the native transport, with the plant in one process with other loop nodes (--single-process): end the wait for each sample's time this long before it and poll until it [s], so the sample is taken on time (a timed wait ended 45-70 µs late at p50 and 160-240 µs at p99 on the 2-core VM; polling within a microsecond). Costs up to this much CPU per period; 0: a timed wait only. A plant alone in its process does not poll (on two cores that slowed the other processes) (structural). (range [0.0, 0.001]; read-only)
     sample_spin: 0.0001
     # Lockstep: step with the held current if the current of the sample has not arrived after this long [s] (counted and reported as timeouts). (range [0.001, 3600.0])
     lockstep_timeout: 0.5

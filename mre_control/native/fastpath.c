@@ -22,10 +22,13 @@
  *   writer.publish_wrench(stamp_ns, fx, fy, fz, tx, ty, tz)
  *   writer.publish_imu(stamp_ns, ax, ay, az)   kind "imu" (writers only)
  *   writer.republish()                      the last message again, unchanged
- *   WaitSet(owner, context_pointer, readers)
- *   waitset.wait(timeout_ns) -> int   bit i set: readers[i] has data (0: timed out,
- *                                     or woken)
+ *   WaitSet(owner, context_pointer, readers, events=True)
+ *   waitset.wait(timeout_ns, spin_ns=0, quiet=0) -> int   bit i set: readers[i] has
+ *           data (0: timed out, or woken); the last spin_ns of the timeout are polled,
+ *           not slept; readers in the bit mask quiet do not end the wait (events)
  *   waitset.wake()                    end a wait now (any thread, even while waiting)
+ *   waitset.events                    True: waits on the middleware's new-message
+ *           callbacks; False: on rcl_wait (asked for, or the rmw has no callbacks)
  *
  * ``owner`` is the Python object whose lifetime guards the pointer (the rclpy Node,
  * publisher or context); it is kept referenced until this object is destroyed. Stamps
@@ -34,8 +37,12 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 
+#include <errno.h>
+#include <pthread.h>
+#include <stdatomic.h>
 #include <stdint.h>
 #include <string.h>
+#include <time.h>
 
 #include <geometry_msgs/msg/wrench_stamped.h>
 #include <rcl/error_handling.h>
@@ -229,11 +236,19 @@ typedef struct
   int live;
   int busy;   /* waited on by a WaitSet with the GIL released */
   Message msg;
+  atomic_size_t pending;          /* messages announced since the last take (events) */
+  int announced;                  /* the rmw calls on_message for this reader */
+  pthread_mutex_t cb_lock;        /* guards notifier against the rmw's thread */
+  struct Notifier * notifier;     /* the events WaitSet's, while attached to one */
+  unsigned long long bit;         /* ... and this reader's bit in it */
 } Reader;
+
+static void unannounce(Reader * r);
 
 static void reader_fini(Reader * self)
 {
   if (self->live) {
+    unannounce(self);
     rcl_ret_t rc = rcl_subscription_fini(&self->sub, self->node);
     (void)rc;
     rcl_reset_error();
@@ -303,6 +318,10 @@ static int reader_init(Reader * self, PyObject * args, PyObject * kwds)
     rcl_error("rcl_subscription_init", rc);
     return -1;
   }
+  pthread_mutex_init(&self->cb_lock, NULL);
+  self->notifier = NULL;
+  self->announced = 0;
+  atomic_init(&self->pending, 0);
   self->node = node;
   self->kind = kind;
   self->live = 1;
@@ -349,6 +368,7 @@ static PyObject * reader_take(Reader * self, PyObject * Py_UNUSED(ignored))
     return NULL;
   }
   rmw_message_info_t info;
+  atomic_store_explicit(&self->pending, 0, memory_order_relaxed);   /* before: see on_message */
   if (self->kind == KIND_SERIALIZED) {
     rcl_ret_t rc = rcl_take_serialized_message(&self->sub, &self->msg.ser, &info, NULL);
     if (rc == RCL_RET_SUBSCRIPTION_TAKE_FAILED) {
@@ -386,6 +406,7 @@ static PyObject * reader_take_timed(Reader * self, PyObject * Py_UNUSED(ignored)
     return NULL;
   }
   rmw_message_info_t info = rmw_get_zero_initialized_message_info();
+  atomic_store_explicit(&self->pending, 0, memory_order_relaxed);
   rcl_ret_t rc = rcl_take_serialized_message(&self->sub, &self->msg.ser, &info, NULL);
   if (rc == RCL_RET_SUBSCRIPTION_TAKE_FAILED) {
     Py_RETURN_NONE;
@@ -637,13 +658,93 @@ static PyTypeObject WriterType = {
 
 /* ---- WaitSet ----------------------------------------------------------------------- */
 
+/* Two ways to wait. rcl_wait (``events=False``) attaches and detaches every reader on
+ * every call, and on Fast DDS even a zero timeout costs a timed wait in the middleware
+ * (90 us here, session 7). With ``events`` (the default where the rmw supports it), the
+ * middleware's new-message callback counts each reader's messages and signals the
+ * Notifier: a look at the readers is a few atomic loads, and a wait is one condition
+ * variable, woken by the thread that delivered the message. */
+typedef struct Notifier
+{
+  pthread_mutex_t mutex;
+  pthread_cond_t cond;      /* on CLOCK_MONOTONIC */
+  int waiting;              /* a thread sleeps on cond */
+  unsigned long long quiet; /* ... and these readers' messages do not end its sleep */
+  atomic_int woken;         /* wake() was called */
+} Notifier;
+
+/* The middleware's callback (its thread, or the publisher's for a reader in the same
+ * process): ``n`` new messages. The count is raised before the signal; a take clears it
+ * before it takes, so a message that arrives after the last take of a round always
+ * leaves a count behind (the next wait returns at once), and at worst a wait returns
+ * for a message already taken (the take then finds nothing). The callback is set once
+ * per reader and stays until the reader goes: WaitSets come and go by swapping the
+ * notifier under cb_lock (taking the callback off and on again lost it for good now
+ * and then, with rclpy's EventsExecutor in the same process). */
+static void on_message(const void * user_data, size_t n)
+{
+  Reader * r = (Reader *)user_data;
+  atomic_fetch_add_explicit(&r->pending, n ? n : 1, memory_order_release);
+  pthread_mutex_lock(&r->cb_lock);
+  Notifier * nt = r->notifier;
+  if (nt != NULL) {
+    pthread_mutex_lock(&nt->mutex);
+    if (nt->waiting && !(nt->quiet & r->bit)) {
+      pthread_cond_signal(&nt->cond);
+    }
+    pthread_mutex_unlock(&nt->mutex);
+  }
+  pthread_mutex_unlock(&r->cb_lock);
+}
+
+static void set_notifier(Reader * r, Notifier * nt, unsigned long long bit)
+{
+  pthread_mutex_lock(&r->cb_lock);
+  r->notifier = nt;
+  r->bit = bit;
+  pthread_mutex_unlock(&r->cb_lock);
+}
+
+/* Attach ``r`` to ``nt``: the rmw's callback is set at the first attach. 0, or -1 (the
+ * rmw refused; ``*rc`` says why). */
+static int announce(Reader * r, Notifier * nt, unsigned long long bit, rcl_ret_t * rc)
+{
+  set_notifier(r, nt, bit);
+  if (!r->announced) {
+    *rc = rcl_subscription_set_on_new_message_callback(&r->sub, on_message, r);
+    if (*rc != RCL_RET_OK) {
+      set_notifier(r, NULL, 0);
+      return -1;
+    }
+    r->announced = 1;
+  }
+  return 0;
+}
+
+/* Before the subscription goes (rmw: no call is running once this returns). */
+static void unannounce(Reader * r)
+{
+  if (r->announced) {
+    rcl_ret_t rc = rcl_subscription_set_on_new_message_callback(&r->sub, NULL, NULL);
+    (void)rc;
+    rcl_reset_error();
+    r->announced = 0;
+  }
+  r->notifier = NULL;
+  pthread_mutex_destroy(&r->cb_lock);
+}
+
 typedef struct
 {
   PyObject_HEAD
   PyObject * owner;
   PyObject * readers;   /* tuple of Reader */
-  rcl_wait_set_t ws;
-  rcl_guard_condition_t wake;   /* triggered by wake(), from any thread */
+  Reader * r[62];       /* the same, for the wait without the GIL */
+  Py_ssize_t n;
+  int events;           /* waiting on the readers' callbacks (else on rcl_wait) */
+  Notifier nt;          /* events */
+  rcl_wait_set_t ws;    /* rcl_wait */
+  rcl_guard_condition_t wake;   /* rcl_wait: triggered by wake(), from any thread */
   int live;
   int busy;   /* waiting with the GIL released */
 } WaitSet;
@@ -651,21 +752,97 @@ typedef struct
 static void waitset_fini(WaitSet * self)
 {
   if (self->live) {
-    rcl_ret_t rc = rcl_wait_set_fini(&self->ws);
-    rc = rcl_guard_condition_fini(&self->wake);
-    (void)rc;
-    rcl_reset_error();
+    if (self->events) {
+      for (Py_ssize_t i = 0; i < self->n; ++i) {
+        if (self->r[i]->live) {
+          set_notifier(self->r[i], NULL, 0);
+        }
+      }
+      pthread_cond_destroy(&self->nt.cond);
+      pthread_mutex_destroy(&self->nt.mutex);
+    } else {
+      rcl_ret_t rc = rcl_wait_set_fini(&self->ws);
+      rc = rcl_guard_condition_fini(&self->wake);
+      (void)rc;
+      rcl_reset_error();
+    }
     self->live = 0;
   }
   Py_CLEAR(self->readers);
   Py_CLEAR(self->owner);
 }
 
+static int notifier_init(Notifier * nt)
+{
+  pthread_condattr_t attr;
+  if (pthread_condattr_init(&attr) != 0) {
+    return -1;
+  }
+  int bad = pthread_condattr_setclock(&attr, CLOCK_MONOTONIC) != 0
+            || pthread_cond_init(&nt->cond, &attr) != 0;
+  pthread_condattr_destroy(&attr);
+  if (bad) {
+    return -1;
+  }
+  if (pthread_mutex_init(&nt->mutex, NULL) != 0) {
+    pthread_cond_destroy(&nt->cond);
+    return -1;
+  }
+  nt->waiting = 0;
+  nt->quiet = 0;
+  atomic_init(&nt->woken, 0);
+  return 0;
+}
+
+/* events: attach every reader; 0, or -1 with the readers left detached and
+ * ``*unsupported`` set when the rmw has no such callback. */
+static int attach_all(WaitSet * self, int * unsupported)
+{
+  for (Py_ssize_t i = 0; i < self->n; ++i) {
+    rcl_ret_t rc = RCL_RET_OK;
+    if (announce(self->r[i], &self->nt, 1ULL << i, &rc) != 0) {
+      for (Py_ssize_t j = 0; j < i; ++j) {
+        set_notifier(self->r[j], NULL, 0);
+      }
+      *unsupported = rc == RCL_RET_UNSUPPORTED;
+      if (*unsupported) {
+        rcl_reset_error();
+      } else {
+        rcl_error("rcl_subscription_set_on_new_message_callback", rc);
+      }
+      return -1;
+    }
+  }
+  return 0;
+}
+
+static int rcl_waitset_init(WaitSet * self, rcl_context_t * context)
+{
+  self->wake = rcl_get_zero_initialized_guard_condition();
+  rcl_ret_t rc = rcl_guard_condition_init(&self->wake, context,
+                                          rcl_guard_condition_get_default_options());
+  if (rc != RCL_RET_OK) {
+    rcl_error("rcl_guard_condition_init", rc);
+    return -1;
+  }
+  self->ws = rcl_get_zero_initialized_wait_set();
+  rc = rcl_wait_set_init(&self->ws, (size_t)self->n, 1, 0, 0, 0, 0, context,
+                         rcl_get_default_allocator());
+  if (rc != RCL_RET_OK) {
+    (void)rcl_guard_condition_fini(&self->wake);
+    rcl_error("rcl_wait_set_init", rc);
+    return -1;
+  }
+  return 0;
+}
+
 static int waitset_init(WaitSet * self, PyObject * args, PyObject * kwds)
 {
-  static char * kwlist[] = {"owner", "context_pointer", "readers", NULL};
+  static char * kwlist[] = {"owner", "context_pointer", "readers", "events", NULL};
   PyObject * owner, * ptr, * readers;
-  if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOO", kwlist, &owner, &ptr, &readers)) {
+  int events = 1;
+  if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOO|p", kwlist, &owner, &ptr, &readers,
+                                   &events)) {
     return -1;
   }
   if (self->live) {
@@ -687,29 +864,53 @@ static int waitset_init(WaitSet * self, PyObject * args, PyObject * kwds)
     return -1;
   }
   for (Py_ssize_t i = 0; i < n; ++i) {
-    if (!PyObject_TypeCheck(PyTuple_GET_ITEM(tuple, i), &ReaderType)) {
+    PyObject * item = PyTuple_GET_ITEM(tuple, i);
+    PyObject * type = PyExc_ValueError;
+    const char * bad = NULL;
+    if (!PyObject_TypeCheck(item, &ReaderType)) {
+      type = PyExc_TypeError;
+      bad = "readers must be Reader objects";
+    } else if (!((Reader *)item)->live) {
+      type = PyExc_RuntimeError;
+      bad = "a Reader is destroyed";
+    } else if (events && ((Reader *)item)->notifier != NULL) {
+      bad = "a Reader is in another WaitSet (destroy that one first)";
+    }
+    for (Py_ssize_t j = 0; bad == NULL && j < i; ++j) {
+      if (PyTuple_GET_ITEM(tuple, j) == item) {
+        bad = "a Reader is given twice";
+      }
+    }
+    if (bad != NULL) {
       Py_DECREF(tuple);
-      PyErr_SetString(PyExc_TypeError, "readers must be Reader objects");
+      PyErr_SetString(type, bad);
       return -1;
     }
+    self->r[i] = (Reader *)item;
   }
-  self->wake = rcl_get_zero_initialized_guard_condition();
-  rcl_ret_t rc = rcl_guard_condition_init(&self->wake, context,
-                                          rcl_guard_condition_get_default_options());
-  if (rc != RCL_RET_OK) {
+  self->n = n;
+  if (events) {
+    if (notifier_init(&self->nt) != 0) {
+      Py_DECREF(tuple);
+      PyErr_SetString(PyExc_OSError, "WaitSet: pthread mutex or condition variable");
+      return -1;
+    }
+    int unsupported = 0;
+    if (attach_all(self, &unsupported) != 0) {
+      pthread_cond_destroy(&self->nt.cond);
+      pthread_mutex_destroy(&self->nt.mutex);
+      if (!unsupported) {
+        Py_DECREF(tuple);
+        return -1;
+      }
+      events = 0;             /* this rmw has no callbacks: rcl_wait, as asked without */
+    }
+  }
+  if (!events && rcl_waitset_init(self, context) != 0) {
     Py_DECREF(tuple);
-    rcl_error("rcl_guard_condition_init", rc);
     return -1;
   }
-  self->ws = rcl_get_zero_initialized_wait_set();
-  rc = rcl_wait_set_init(&self->ws, (size_t)n, 1, 0, 0, 0, 0, context,
-                         rcl_get_default_allocator());
-  if (rc != RCL_RET_OK) {
-    Py_DECREF(tuple);
-    (void)rcl_guard_condition_fini(&self->wake);
-    rcl_error("rcl_wait_set_init", rc);
-    return -1;
-  }
+  self->events = events;
   self->live = 1;
   self->readers = tuple;
   Py_INCREF(owner);
@@ -723,10 +924,107 @@ static void waitset_dealloc(WaitSet * self)
   Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
+static int64_t monotonic_ns(void)
+{
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
+
+static inline void cpu_relax(void)
+{
+#if defined(__x86_64__) || defined(__i386__)
+  __builtin_ia32_pause();
+#elif defined(__aarch64__)
+  __asm__ volatile("yield");
+#endif
+}
+
+/* events: the readers with announced messages (no lock, no GIL needed). */
+static unsigned long long ready_mask(const WaitSet * self)
+{
+  unsigned long long mask = 0;
+  for (Py_ssize_t i = 0; i < self->n; ++i) {
+    if (atomic_load_explicit(&self->r[i]->pending, memory_order_acquire)) {
+      mask |= 1ULL << i;
+    }
+  }
+  return mask;
+}
+
+/* events, without the GIL: sleep until a reader outside ``quiet`` has a message, wake(),
+ * or ``sleep_end``; then poll until ``end``. Returns every reader with messages. */
+static unsigned long long events_wait(WaitSet * self, int64_t sleep_end, int64_t end,
+                                      unsigned long long quiet)
+{
+  Notifier * nt = &self->nt;
+  unsigned long long mask = 0;
+  pthread_mutex_lock(&nt->mutex);
+  nt->waiting = 1;
+  nt->quiet = quiet;
+  while (!((mask = ready_mask(self)) & ~quiet) && !atomic_load(&nt->woken)) {
+    if (sleep_end <= monotonic_ns()) {
+      break;
+    }
+    struct timespec at = {(time_t)(sleep_end / 1000000000LL), (long)(sleep_end % 1000000000LL)};
+    if (pthread_cond_timedwait(&nt->cond, &nt->mutex, &at) == ETIMEDOUT) {
+      mask = ready_mask(self);
+      break;
+    }
+  }
+  nt->waiting = 0;
+  nt->quiet = 0;
+  pthread_mutex_unlock(&nt->mutex);
+  while (!(mask & ~quiet) && !atomic_load_explicit(&nt->woken, memory_order_relaxed)
+         && monotonic_ns() < end) {
+    cpu_relax();
+    mask = ready_mask(self);
+  }
+  atomic_store(&nt->woken, 0);
+  return mask;
+}
+
+/* rcl_wait, without the GIL: one wait until ``sleep_end``, then zero-timeout waits until
+ * ``end``. Returns the mask, or -1 with ``*err`` set. */
+static long long rcl_events(WaitSet * self, int64_t sleep_end, int64_t end, rcl_ret_t * err)
+{
+  int64_t timeout = sleep_end - monotonic_ns();
+  for (;;) {
+    rcl_ret_t rc = rcl_wait_set_clear(&self->ws);
+    for (Py_ssize_t i = 0; rc == RCL_RET_OK && i < self->n; ++i) {
+      rc = rcl_wait_set_add_subscription(&self->ws, &self->r[i]->sub, NULL);
+    }
+    if (rc == RCL_RET_OK) {
+      rc = rcl_wait_set_add_guard_condition(&self->ws, &self->wake, NULL);
+    }
+    if (rc == RCL_RET_OK) {
+      rc = rcl_wait(&self->ws, timeout < 0 ? 0 : timeout);
+    }
+    if (rc == RCL_RET_OK) {
+      unsigned long long mask = 0;
+      for (Py_ssize_t i = 0; i < self->n; ++i) {
+        if (self->ws.subscriptions[i] != NULL) {
+          mask |= 1ULL << i;
+        }
+      }
+      return (long long)mask;
+    }
+    if (rc != RCL_RET_TIMEOUT) {
+      *err = rc;
+      return -1;
+    }
+    if (monotonic_ns() >= end) {
+      return 0;
+    }
+    timeout = 0;
+  }
+}
+
 static PyObject * waitset_wait(WaitSet * self, PyObject * args)
 {
-  long long timeout_ns;
-  if (!PyArg_ParseTuple(args, "L", &timeout_ns)) {
+  long long timeout_ns, spin_ns = 0;
+  unsigned long long quiet = 0;
+  if (!PyArg_ParseTuple(args, "L|LK", &timeout_ns, &spin_ns, &quiet)) {
     return NULL;
   }
   if (!self->live) {
@@ -736,54 +1034,60 @@ static PyObject * waitset_wait(WaitSet * self, PyObject * args)
   if (!not_busy(self->busy, "WaitSet")) {
     return NULL;
   }
-  Py_ssize_t n = PyTuple_GET_SIZE(self->readers);
-  rcl_ret_t rc = rcl_wait_set_clear(&self->ws);
-  for (Py_ssize_t i = 0; rc == RCL_RET_OK && i < n; ++i) {
-    Reader * r = (Reader *)PyTuple_GET_ITEM(self->readers, i);
-    if (!r->live) {
+  for (Py_ssize_t i = 0; i < self->n; ++i) {
+    if (!self->r[i]->live) {
       PyErr_SetString(PyExc_RuntimeError, "a Reader of this WaitSet is destroyed");
       return NULL;
     }
-    rc = rcl_wait_set_add_subscription(&self->ws, &r->sub, NULL);
   }
-  if (rc == RCL_RET_OK) {
-    rc = rcl_wait_set_add_guard_condition(&self->ws, &self->wake, NULL);
+  if (timeout_ns < 0) {
+    timeout_ns = 0;
   }
-  if (rc != RCL_RET_OK) {
-    return rcl_error("rcl_wait_set_add", rc);
+  if (spin_ns < 0) {
+    spin_ns = 0;
   }
-  self->busy = 1;
-  for (Py_ssize_t i = 0; i < n; ++i) {
-    ((Reader *)PyTuple_GET_ITEM(self->readers, i))->busy += 1;
-  }
-  Py_BEGIN_ALLOW_THREADS
-  rc = rcl_wait(&self->ws, timeout_ns < 0 ? 0 : (int64_t)timeout_ns);
-  Py_END_ALLOW_THREADS
-  for (Py_ssize_t i = 0; i < n; ++i) {
-    ((Reader *)PyTuple_GET_ITEM(self->readers, i))->busy -= 1;
-  }
-  self->busy = 0;
-  if (rc == RCL_RET_TIMEOUT) {
-    return PyLong_FromLong(0);
-  }
-  if (rc != RCL_RET_OK) {
-    return rcl_error("rcl_wait", rc);
-  }
-  unsigned long long mask = 0;
-  for (Py_ssize_t i = 0; i < n; ++i) {
-    if (self->ws.subscriptions[i] != NULL) {
-      mask |= 1ULL << i;
+  if (self->events) {      /* a look needs neither the lock nor the GIL released */
+    unsigned long long mask = ready_mask(self);
+    if ((mask & ~quiet) || timeout_ns == 0 || atomic_exchange(&self->nt.woken, 0)) {
+      return PyLong_FromUnsignedLongLong(mask);
     }
   }
-  return PyLong_FromUnsignedLongLong(mask);
+  int64_t end = monotonic_ns() + timeout_ns;
+  int64_t sleep_end = end - (spin_ns < timeout_ns ? spin_ns : timeout_ns);
+  long long mask;
+  rcl_ret_t err = RCL_RET_OK;
+  self->busy = 1;
+  for (Py_ssize_t i = 0; i < self->n; ++i) {
+    self->r[i]->busy += 1;
+  }
+  Py_BEGIN_ALLOW_THREADS
+  mask = self->events ? (long long)events_wait(self, sleep_end, end, quiet)
+                      : rcl_events(self, sleep_end, end, &err);
+  Py_END_ALLOW_THREADS
+  for (Py_ssize_t i = 0; i < self->n; ++i) {
+    self->r[i]->busy -= 1;
+  }
+  self->busy = 0;
+  if (mask < 0) {
+    return rcl_error("rcl_wait", err);
+  }
+  return PyLong_FromUnsignedLongLong((unsigned long long)mask);
 }
 
-/* Thread-safe in rcl: the point is to call it while another thread waits. */
+/* Thread-safe (rcl's guard condition; the notifier's lock): the point is to call it while
+ * another thread waits. */
 static PyObject * waitset_wake(WaitSet * self, PyObject * Py_UNUSED(ignored))
 {
   if (!self->live) {
     PyErr_SetString(PyExc_RuntimeError, "WaitSet is destroyed");
     return NULL;
+  }
+  if (self->events) {
+    pthread_mutex_lock(&self->nt.mutex);
+    atomic_store(&self->nt.woken, 1);
+    pthread_cond_signal(&self->nt.cond);
+    pthread_mutex_unlock(&self->nt.mutex);
+    Py_RETURN_NONE;
   }
   rcl_ret_t rc = rcl_trigger_guard_condition(&self->wake);
   if (rc != RCL_RET_OK) {
@@ -801,10 +1105,22 @@ static PyObject * waitset_destroy(WaitSet * self, PyObject * Py_UNUSED(ignored))
   Py_RETURN_NONE;
 }
 
+static PyObject * waitset_get_events(WaitSet * self, void * Py_UNUSED(closure))
+{
+  return PyBool_FromLong(self->events);
+}
+
+static PyGetSetDef waitset_getset[] = {
+  {"events", (getter)waitset_get_events, NULL,
+   "True: waits on the middleware's new-message callbacks; False: on rcl_wait.", NULL},
+  {NULL, NULL, NULL, NULL, NULL}};
+
 static PyMethodDef waitset_methods[] = {
   {"wait", (PyCFunction)waitset_wait, METH_VARARGS,
-   "wait(timeout_ns) -> int: bit i set when readers[i] has data; 0 on timeout or "
-   "wake()."},
+   "wait(timeout_ns, spin_ns=0, quiet=0) -> int: bit i set when readers[i] has data; "
+   "0 on timeout or wake(). The last spin_ns of the timeout are polled (GIL released). "
+   "quiet: a bit mask of readers whose messages do not end the wait (events only; "
+   "rcl_wait ends for any), though they are reported when it ends."},
   {"wake", (PyCFunction)waitset_wake, METH_NOARGS,
    "End the current (or the next) wait now; callable from any thread."},
   {"destroy", (PyCFunction)waitset_destroy, METH_NOARGS, "Destroy the wait set now."},
@@ -820,6 +1136,7 @@ static PyTypeObject WaitSetType = {
   .tp_init = (initproc)waitset_init,
   .tp_dealloc = (destructor)waitset_dealloc,
   .tp_methods = waitset_methods,
+  .tp_getset = waitset_getset,
 };
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_fastpath",

@@ -403,15 +403,18 @@ class ControlHub:
         with self.lock:
             self._flush()
 
-    def _timeout(self, timed: list['ControlPath']) -> int:
-        """How long to wait [ns]: until the first deadline less its spin (within the spin
-        the thread polls)."""
-        timeout = WAIT_NS
+    def _timeout(self, timed: list['ControlPath']) -> tuple[int, int]:
+        """How long to wait [ns]: until the first deadline; and the last part of it to
+        poll instead of sleep (that deadline's spin, which the wait spends in C; only
+        where the hub serves several nodes: see :meth:`ControlPath.timer`)."""
+        timeout, spin = WAIT_NS, 0
         for path in timed:
             due = path.due()
             if due is not None:
-                timeout = min(timeout, max(0, due - now_ns(path.node) - path.spin_ns))
-        return timeout
+                left = max(0, due - now_ns(path.node))
+                if left < timeout:
+                    timeout, spin = left, min(left, path.spin_ns) if self._shared else 0
+        return timeout, spin
 
     def _rebuild(self) -> tuple[list[_Entry], list['ControlPath']]:
         """Under the lock: what to serve (the started paths'), and a wait set of it."""
@@ -443,6 +446,7 @@ class ControlHub:
         rest_bits = 0                           # the non-critical readers' bits
         batch = 0                               # [ns] every path served takes batches
         after_critical = False                  # the last round served the loop
+        held = 0                                # readers held back until a deadline
         self._last_rest = time.monotonic_ns()
         self._culprit = None
         try:
@@ -454,17 +458,18 @@ class ControlHub:
                         rest_bits = sum(1 << i for i, e in enumerate(entries)
                                         if not e.critical)
                         batch = _batch_ns(entries, timed)
-                timeout, after_critical = self._wait_ns(timed, after_critical)
+                timeout, spin, after_critical = self._wait_ns(timed, after_critical)
                 if self._waitset is None:
                     mask = 0
-                    self._kick.wait(timeout / 1e9)
+                    self._kick.wait((timeout - spin) / 1e9)
                 else:
-                    mask = self._waitset.wait(timeout)
+                    mask = self._waitset.wait(timeout, spin, held)
                 if stop.is_set():
                     return
                 with self.lock:
-                    after_critical = self._round(entries, timed, mask, seen, rest_bits,
-                                                 after_critical)
+                    after_critical, hold = self._round(entries, timed, mask, seen,
+                                                       rest_bits, after_critical)
+                    held = rest_bits if hold else 0
                     self._culprit = None
                 if batch and mask:      # a recorder alone: let messages gather
                     stop.wait(batch / 1e9)
@@ -478,23 +483,29 @@ class ControlHub:
                 path.failed(exc)
 
     def _wait_ns(self, timed: list['ControlPath'], after_critical: bool
-                 ) -> tuple[int, bool]:
-        """How long the next wait may last [ns], and whether the round after it still
-        follows the loop's work at once. With publishes deferred or a job due after the
-        loop's work, only look: they go out once nothing critical is waiting."""
-        timeout = (0 if self._later or (self._jobs and after_critical)
-                   else self._timeout(timed))
+                 ) -> tuple[int, int, bool]:
+        """How long the next wait may last [ns], how much of its end to poll, and
+        whether the round after it still follows the loop's work at once. With publishes
+        deferred or a job due after the loop's work, only look: they go out once nothing
+        critical is waiting."""
+        if self._later or (self._jobs and after_critical):
+            timeout, spin = 0, 0
+        else:
+            timeout, spin = self._timeout(timed)
         if timeout:             # a wait: the moment right after the loop's work is past
             after_critical = False
         if self._jobs:
-            timeout = min(timeout, max(0, self._jobs[0].since + REST_AFTER_NS
-                                       - time.monotonic_ns()))
-        return timeout, after_critical
+            job_due = max(0, self._jobs[0].since + REST_AFTER_NS - time.monotonic_ns())
+            if job_due < timeout:
+                timeout, spin = job_due, 0
+        return timeout, spin, after_critical
 
     def _round(self, entries: list[_Entry], timed: list['ControlPath'], mask: int,
-               seen: int, rest_bits: int, after_critical: bool) -> bool:
+               seen: int, rest_bits: int, after_critical: bool) -> tuple[bool, bool]:
         """Under the lock: the critical readers, the deadlines, then (in a quiet round,
-        or when it has waited REST_AFTER_NS) the rest; True if the loop had work."""
+        or when it has waited REST_AFTER_NS) the rest. Returns whether the loop had
+        work, and whether a deadline is imminent (within its spin): until it fires, the
+        rest's messages do not end the wait (they would only be held again)."""
         critical = False
         for i, entry in enumerate(entries):
             if entry.critical and mask >> i & 1:
@@ -511,7 +522,7 @@ class ControlHub:
                 self._jobs and now - self._jobs[0].since >= REST_AFTER_NS):
             self._last_rest = now
             self._rest(entries, mask, seen, now, after_critical and quiet)
-        return critical
+        return critical, imminent
 
     def _deadlines(self, timed: list['ControlPath']) -> tuple[bool, bool]:
         """Fire the deadlines that are due; (any fired, any within its spin)."""
@@ -713,10 +724,13 @@ class ControlPath:
     def timer(self, due: Callable[[], int | None], callback: Callable[[], None],
               spin_ns: int = 0) -> None:
         """Native: call ``callback()`` once the node clock reaches ``due()`` [ns] (None:
-        no deadline), re-reading ``due()`` after every wake-up. ``spin_ns``: end the timed
-        wait this long before and poll until the time (a timed wait ends 45-70 µs late
-        at p50 here, 160-240 µs at p99; polling, within a microsecond); the work off the
-        critical path waits meanwhile."""
+        no deadline), re-reading ``due()`` after every wake-up. ``spin_ns``: where the
+        hub serves several nodes (``--single-process``), the wait polls the last this
+        long before the time instead of sleeping (a timed wait ends 45-70 µs late at p50
+        here, 160-240 µs at p99; polling, within a microsecond), with the GIL released,
+        and the work off the critical path waits meanwhile. A hub that serves only this
+        node does not spin: on two cores the poll took the CPU the other nodes'
+        processes needed (docs/benchmarks.md, session 8)."""
         if spin_ns < 0:
             raise ValueError(f'spin_ns={spin_ns}: must be >= 0')
         self._due, self._on_due, self.spin_ns = due, callback, int(spin_ns)

@@ -269,11 +269,13 @@ def plant_specs() -> list[ParamSpec]:
               'ticks per control period [-]; the sample due by the clock is published at '
               'the first tick after its time (the native transport wakes at each '
               "sample's time instead) (structural).", 1, 100, read_only=True),
-        _spec('sample_spin', 1e-4, 'Real time on the native transport: end the wait for '
-              "each sample's time this long before it and poll until it [s], so the "
-              'sample is taken on time (a timed wait ended 45-70 µs late at p50 and '
-              '160-240 µs at p99 on the 2-core VM; polling within a microsecond). Costs '
-              'up to this much CPU per period; 0: a timed wait only (structural).',
+        _spec('sample_spin', 1e-4, 'Real time on the native transport, with the plant in '
+              "one process with other loop nodes (--single-process): end the wait for each "
+              "sample's time this long before it and poll until it [s], so the sample is "
+              'taken on time (a timed wait ended 45-70 µs late at p50 and 160-240 µs at '
+              'p99 on the 2-core VM; polling within a microsecond). Costs up to this much '
+              'CPU per period; 0: a timed wait only. A plant alone in its process does '
+              'not poll (on two cores that slowed the other processes) (structural).',
               0.0, 1e-3, read_only=True),
         _spec('lockstep_timeout', 0.5, 'Lockstep: step with the held current if the '
               'current of the sample has not arrived after this long [s] (counted and '

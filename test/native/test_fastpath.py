@@ -39,8 +39,13 @@ def reader(fp, ros, kind: str, topic: str, reliable: bool = True, depth: int = 1
     return fp.Reader(node, node.handle.pointer, kind, topic, reliable, depth)
 
 
-def waitset(fp, ros, readers):
-    return fp.WaitSet(ros.context.handle, ros.context.handle.pointer, readers)
+def waitset(fp, ros, readers, events: bool = True):
+    return fp.WaitSet(ros.context.handle, ros.context.handle.pointer, readers, events=events)
+
+
+# The two ways a WaitSet waits: the middleware's new-message callbacks (the default), and
+# rcl_wait (asked for, or where the rmw has no callbacks). Both must behave the same.
+BOTH = pytest.mark.parametrize('events', [True, False], ids=['events', 'rcl_wait'])
 
 
 def take_within(ws, rd, seconds: float = 5.0):
@@ -119,11 +124,12 @@ def test_wrench_round_trip_and_non_finite_values_pass_through_unchanged(fp, ros)
     assert math.isnan(got[3]) and got[6] == math.inf
 
 
-def test_wait_reports_which_reader_has_data_and_times_out_with_zero(fp, ros):
+@BOTH
+def test_wait_reports_which_reader_has_data_and_times_out_with_zero(fp, ros, events):
     from geometry_msgs.msg import WrenchStamped
     a = reader(fp, ros, 'wrench', '/fp_test/a')
     b = reader(fp, ros, 'wrench', '/fp_test/b')
-    ws = waitset(fp, ros, [a, b])
+    ws = waitset(fp, ros, [a, b], events)
     t0 = time.monotonic()
     assert ws.wait(50_000_000) == 0
     assert time.monotonic() - t0 >= 0.045
@@ -138,11 +144,12 @@ def test_wait_reports_which_reader_has_data_and_times_out_with_zero(fp, ros):
     assert a.take() is None and b.take() is not None
 
 
-def test_wait_releases_the_gil(fp, ros):
+@BOTH
+def test_wait_releases_the_gil(fp, ros, events):
     """While one thread waits in C, another runs Python: the node's executor thread
     must keep serving parameters and timers while the control loop waits."""
     rd = reader(fp, ros, 'wrench', '/fp_test/gil')
-    ws = waitset(fp, ros, [rd])
+    ws = waitset(fp, ros, [rd], events)
     counted = [0]
 
     def count() -> None:
@@ -275,12 +282,13 @@ def test_imu_writer_publishes_the_acceleration_and_marks_the_rest_unknown(fp, ro
         fp.Reader(node, node.handle.pointer, 'imu', '/fp_test/accel', True, 1)
 
 
-def test_objects_in_use_by_another_thread_refuse_to_be_destroyed_or_shared(fp, ros):
+@BOTH
+def test_objects_in_use_by_another_thread_refuse_to_be_destroyed_or_shared(fp, ros, events):
     """While a thread waits with the GIL released, its wait set and readers are in use
     in C: destroying them, or waiting on the same set from a second thread, must be
     refused (it would free memory under rcl_wait), and work again afterwards."""
     rd = reader(fp, ros, 'wrench', '/fp_test/busy')
-    ws = waitset(fp, ros, [rd])
+    ws = waitset(fp, ros, [rd], events)
     waiter = threading.Thread(target=ws.wait, args=(500_000_000,))
     waiter.start()
     time.sleep(0.1)
@@ -298,9 +306,10 @@ def test_objects_in_use_by_another_thread_refuse_to_be_destroyed_or_shared(fp, r
     rd.destroy()
 
 
-def test_wake_ends_a_wait_from_another_thread_and_a_wake_before_it_too(fp, ros):
+@BOTH
+def test_wake_ends_a_wait_from_another_thread_and_a_wake_before_it_too(fp, ros, events):
     rd = reader(fp, ros, 'wrench', '/fp_test/wake')
-    ws = waitset(fp, ros, [rd])
+    ws = waitset(fp, ros, [rd], events)
     got: list = []
 
     def wait() -> None:
@@ -353,3 +362,122 @@ def test_take_timed_gives_the_middlewares_send_and_receive_times(fp, ros):
         typed.take_timed()
     rd.destroy()
     typed.destroy()
+
+
+def test_events_are_the_default_and_rcl_wait_is_there_on_request(fp, ros):
+    rd = reader(fp, ros, 'wrench', '/fp_test/mode')
+    ws = waitset(fp, ros, [rd])
+    assert ws.events is True                 # Fast DDS has the callbacks
+    ws.destroy()
+    ws = waitset(fp, ros, [rd], events=False)
+    assert ws.events is False
+    ws.destroy()
+
+
+def test_a_reader_waits_in_one_events_waitset_at_a_time(fp, ros):
+    """Its callback signals one WaitSet: a second one is refused until the first is
+    destroyed; an rcl_wait set may share it (rcl_wait keeps no state in the reader)."""
+    rd = reader(fp, ros, 'wrench', '/fp_test/one')
+    first = waitset(fp, ros, [rd])
+    with pytest.raises(ValueError, match='another WaitSet'):
+        waitset(fp, ros, [rd])
+    with pytest.raises(ValueError, match='twice'):
+        waitset(fp, ros, [rd, rd], events=False)
+    waitset(fp, ros, [rd], events=False).destroy()
+    first.destroy()
+    second = waitset(fp, ros, [rd])           # free again
+    assert second.wait(0) == 0
+    second.destroy()
+
+
+@BOTH
+def test_messages_sent_before_the_waitset_was_made_are_reported(fp, ros, events):
+    from geometry_msgs.msg import WrenchStamped
+    rd = reader(fp, ros, 'wrench', '/fp_test/early')
+    pub = ros.helper.create_publisher(WrenchStamped, '/fp_test/early', qos(True))
+    matched(ros, pub)
+    pub.publish(WrenchStamped())
+    ros.spin_for(0.2)                         # delivered, not taken
+    ws = waitset(fp, ros, [rd], events)
+    assert ws.wait(WAIT_NS) == 1
+    assert rd.take() is not None
+
+
+@BOTH
+def test_what_is_taken_is_no_longer_reported_and_what_comes_next_is(fp, ros, events):
+    """A take clears the reader's announcement (events) before it takes, so after a round
+    that took everything a wait sleeps, and a message that comes later wakes it."""
+    from geometry_msgs.msg import WrenchStamped
+    rd = reader(fp, ros, 'wrench', '/fp_test/clear')
+    ws = waitset(fp, ros, [rd], events)
+    pub = ros.helper.create_publisher(WrenchStamped, '/fp_test/clear', qos(True))
+    matched(ros, pub)
+    for _ in range(3):
+        pub.publish(WrenchStamped())
+    assert ws.wait(WAIT_NS) == 1
+    ros.spin_for(0.1)
+    taken = 0
+    while rd.take() is not None:
+        taken += 1
+    assert taken == 3
+    t0 = time.monotonic()
+    assert ws.wait(50_000_000) == 0 and time.monotonic() - t0 >= 0.045
+    threading.Timer(0.05, pub.publish, args=(WrenchStamped(),)).start()
+    t0 = time.monotonic()
+    assert ws.wait(WAIT_NS) == 1 and time.monotonic() - t0 < 1.0
+    assert rd.take() is not None
+
+
+@BOTH
+def test_spin_polls_the_end_of_the_timeout_with_the_gil_released(fp, ros, events):
+    """``wait(timeout, spin)``: the last ``spin`` ns are polled in C, not slept, and the
+    GIL stays released; a message during the spin ends it at once."""
+    from geometry_msgs.msg import WrenchStamped
+    rd = reader(fp, ros, 'wrench', '/fp_test/spin')
+    ws = waitset(fp, ros, [rd], events)
+    counted = [0]
+
+    def count(seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            counted[0] += 1
+
+    worker = threading.Thread(target=count, args=(0.2,))
+    worker.start()
+    cpu0, t0 = time.thread_time(), time.monotonic()
+    assert ws.wait(200_000_000, 200_000_000) == 0      # all of it spun
+    waited, cpu = time.monotonic() - t0, time.thread_time() - cpu0
+    worker.join()
+    assert waited >= 0.195
+    if events:    # it polled: the thread ran (rcl_wait's zero timeouts sleep in the rmw)
+        assert cpu > 0.05
+    assert counted[0] > 10_000        # and the other thread ran Python meanwhile
+    cpu0 = time.thread_time()
+    ws.wait(100_000_000, 0)           # no spin: asleep
+    assert time.thread_time() - cpu0 < 0.02
+    pub = ros.helper.create_publisher(WrenchStamped, '/fp_test/spin', qos(True))
+    matched(ros, pub)
+    threading.Timer(0.05, pub.publish, args=(WrenchStamped(),)).start()
+    t0 = time.monotonic()
+    assert ws.wait(WAIT_NS, WAIT_NS) == 1 and time.monotonic() - t0 < 1.0
+
+
+def test_quiet_readers_do_not_end_a_wait_but_are_reported_when_it_ends(fp, ros):
+    """``wait(timeout, spin, quiet)`` (events): a message of a reader in ``quiet`` lets
+    the wait sleep on; when it ends (time, or another reader), that reader is reported."""
+    from geometry_msgs.msg import WrenchStamped
+    held = reader(fp, ros, 'wrench', '/fp_test/held')
+    loud = reader(fp, ros, 'wrench', '/fp_test/loud')
+    ws = waitset(fp, ros, [held, loud])
+    pub = ros.helper.create_publisher(WrenchStamped, '/fp_test/held', qos(True))
+    matched(ros, pub)
+    pub.publish(WrenchStamped())
+    assert ws.wait(WAIT_NS) == 0b01                     # not quiet: at once
+    t0 = time.monotonic()
+    assert ws.wait(100_000_000, 0, 0b01) == 0b01        # quiet: the whole timeout
+    assert time.monotonic() - t0 >= 0.095
+    other = ros.helper.create_publisher(WrenchStamped, '/fp_test/loud', qos(True))
+    matched(ros, other)
+    threading.Timer(0.05, other.publish, args=(WrenchStamped(),)).start()
+    t0 = time.monotonic()
+    assert ws.wait(WAIT_NS, 0, 0b01) == 0b11 and time.monotonic() - t0 < 1.0

@@ -501,12 +501,24 @@ def test_a_spinning_deadline_holds_the_rest_until_it_fires(native, ros, monkeypa
                            command_qos(10), critical=False)
     pub = ros.publisher(WrenchStamped, '/cp_test/spin', command_qos(10))
     assert ros.spin_until(lambda: pub.get_subscription_count() == 1)
+    rounds = [0]
+    real_round = control_path.ControlHub._round
+
+    def counted(self, *args):
+        rounds[0] += 1
+        return real_round(self, *args)
+
+    monkeypatch.setattr(control_path.ControlHub, '_round', counted)
     node.path.start()
     with node.path.lock:             # both at once: the deadline 100 ms away, a message
         due_at[0] = now_ns(node) + 100_000_000
         pub.publish(WrenchStamped())
+        rounds[0] = 0
     assert ros.spin_until(lambda: len(order) == 2, 5.0)
     assert order == (['due', 'rest'] if spin_ms else ['rest', 'due'])
+    # held back, the message does not end the waits meanwhile (events: a quiet reader);
+    # else each wait would return at once, thousands of rounds in the 100 ms
+    assert rounds[0] <= 10
     with pytest.raises(ValueError, match='spin_ns'):
         node.path.timer(lambda: None, lambda: None, spin_ns=-1)
 
