@@ -30,7 +30,7 @@ import time
 from typing import Any, Callable, Iterable, Mapping, Sequence, TypeVar
 
 from mre_control.domain import local_dds_env
-from mre_control.suite import SINGLE_PROCESS_MODULE
+from mre_control.suite import SIDE_PROCESS, SINGLE_PROCESS_MODULE, SINGLE_PROCESS_NODES
 
 RATES = (500.0, 1000.0, 2000.0)
 """Control rates of the matrix [Hz]."""
@@ -65,11 +65,15 @@ class SuiteConfig:
     transport: str = ''
     """``MRE_TRANSPORT`` of the run (rclpy or native); empty: the default (native
     where built)."""
+    split: bool = False
+    """``mre run --layout split``: the plant, and the controller side in one process
+    (multi-process, two processes on the loop instead of three)."""
 
     @property
     def key(self) -> str:
         """A readable, unique name: ``1000 Hz multi-process events``."""
-        layout = 'single-process' if self.single_process else 'multi-process'
+        layout = ('single-process' if self.single_process
+                  else 'split' if self.split else 'multi-process')
         return (f'{self.rate_hz:g} Hz {layout} {self.executor}'
                 f'{"" if self.record else " no-record"}'
                 f'{f" rt{self.rt_priority}" if self.rt_priority else ""}'
@@ -86,6 +90,8 @@ class SuiteConfig:
                 '--out', str(out), '--quiet']
         if self.single_process:
             args.append('--single-process')
+        elif self.split:
+            args += ['--layout', 'split']
         if not self.record:
             args.append('--no-record')
         return args
@@ -96,7 +102,8 @@ def matrix(rates: Sequence[float] = RATES, executors: Sequence[str] = EXECUTORS,
     """Every rate x {multi-process, single-process} x executor, recording on; plus the
     recorder's overhead: the same without recording at :data:`GOAL_RATE` (events); and
     each of ``transports`` named explicitly at :data:`GOAL_RATE` (events, recording on
-    and off), to compare with the default."""
+    and off), to compare with the default; and the two-process layout (``split``) at
+    :data:`GOAL_RATE`, with and without real-time priority."""
     configs = [SuiteConfig(float(r), sp, ex) for r in rates for sp in (False, True)
                for ex in executors]
     if any(float(r) == GOAL_RATE for r in rates):
@@ -108,6 +115,9 @@ def matrix(rates: Sequence[float] = RATES, executors: Sequence[str] = EXECUTORS,
         # real-time scheduling of the control path (MRE_RT_PRIORITY; needs the privilege)
         configs += [SuiteConfig(GOAL_RATE, sp, 'events', rt_priority=RT_PRIORITY)
                     for sp in (False, True)]
+        # the loop over two processes (mre run --layout split)
+        configs += [SuiteConfig(GOAL_RATE, split=True, rt_priority=rt)
+                    for rt in (0, RT_PRIORITY)]
     return configs
 
 
@@ -227,7 +237,7 @@ def node_name(cmdline: Sequence[str]) -> str:
     if '-m' in argv[:-1]:
         module = argv[argv.index('-m') + 1]
         if module == SINGLE_PROCESS_MODULE:
-            return 'suite'
+            return SIDE_PROCESS if SINGLE_PROCESS_NODES in argv else 'suite'
         if module == 'mre_control.cli':
             return MONITOR
         return module.rsplit('.', 1)[-1]
@@ -536,6 +546,7 @@ def run_record(cfg: SuiteConfig, out: Path, duration: float, run: SampledRun
     import json
     record: dict[str, Any] = {
         'config': cfg.key, 'rate_hz': cfg.rate_hz, 'single_process': cfg.single_process,
+        'split': cfg.split,
         'executor': cfg.executor, 'transport': cfg.transport or default_transport(),
         'record': cfg.record,
         'duration_s': duration,

@@ -1,7 +1,8 @@
 """``mre run``: start the node suite, collect the run, stop it cleanly, print the metrics.
 
-The nodes of :data:`mre_control.suite.NODES` run as separate processes (or, with
-``--single-process``, all in one process on one executor, the recorder with them), each with
+The nodes of :data:`mre_control.suite.NODES` run as separate processes (``--layout
+nodes``, the default), as the plant and the controller side (``--layout split``), or all
+in one process on one executor, the recorder with them (``--single-process``), each with
 ``--ros-args --params-file BASE --params-file OVERRIDES``: BASE is the package's
 config/mre_control.yaml (or ``--params``), OVERRIDES the run's command-line settings,
 written into node sections of ``OUT/params_overrides.yaml`` (a ``-p`` override is a
@@ -35,7 +36,13 @@ from mre_control.core.controller import STRATEGIES
 from mre_control.core.errors import ParameterError
 from mre_control.domain import DomainLease, local_dds_env, resolve_domain
 from mre_control.simulation import SCENARIOS
-from mre_control.suite import SINGLE_PROCESS_MODULE, SINGLE_PROCESS_RECORD
+from mre_control.suite import (
+    LAYOUTS,
+    SIDE_PROCESS,
+    SINGLE_PROCESS_MODULE,
+    SINGLE_PROCESS_NODES,
+    SINGLE_PROCESS_RECORD,
+)
 
 STOP_SIGNALS = ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 2.0))
 """How a run stops its processes: each signal, then that long [s] to exit."""
@@ -83,6 +90,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         '(the other processes, this one included, get nice -10); needs '
                         'CAP_SYS_NICE or root, else a warning and normal scheduling '
                         '(default: $MRE_RT_PRIORITY, else off)')
+    p.add_argument('--layout', choices=sorted(LAYOUTS), default=None,
+                   help='the suite\'s processes: nodes (one per node, default), split (the '
+                        'plant; the observer, controller and driver in a second), single '
+                        '(= --single-process)')
     p.add_argument('--single-process', action='store_true',
                    help='all nodes, and the recorder, in one process on one executor')
     p.add_argument('--respawn', action='store_true',
@@ -101,6 +112,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument('--out', default='out/run', help='output directory')
     p.add_argument('--quiet', action='store_true', help='no progress display')
     p.set_defaults(func=run_command)
+
+
+LAYOUT_LABELS = {'nodes': 'multi-process', 'split': 'split', 'single': 'single-process'}
+
+
+def run_layout(args: argparse.Namespace) -> str:
+    """The run's :data:`~mre_control.suite.LAYOUTS` key: ``--layout``, or ``single``
+    for ``--single-process``. ValueError if the two disagree."""
+    layout = getattr(args, 'layout', None)
+    if getattr(args, 'single_process', False):
+        if layout not in (None, 'single'):
+            raise ValueError(f'--single-process and --layout {layout}: give one of them')
+        return 'single'
+    return layout or 'nodes'
 
 
 def _non_negative(text: str) -> float:
@@ -339,6 +364,11 @@ def run_command(args: argparse.Namespace) -> int:
         write_params_file,
     )
 
+    try:
+        run_layout(args)                 # (checked before anything starts)
+    except ValueError as exc:
+        print(f'mre run: {exc}', file=sys.stderr)
+        return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     base_path = Path(args.params) if args.params else default_params_file()
@@ -393,6 +423,7 @@ def _run(args: argparse.Namespace, lease: DomainLease, out: Path, base_path: Pat
     from mre_control.suite import CONTROLLER, NODE_NAMES, NODES, PLANT, config_from_params
 
     p = eff[PLANT]
+    layout = run_layout(args)
     ov_path = out / 'params_overrides.yaml'
     env = _env(out, lease.domain_id)
     if args.rt_priority is not None:
@@ -405,7 +436,7 @@ def _run(args: argparse.Namespace, lease: DomainLease, out: Path, base_path: Pat
     strategy = eff[CONTROLLER]['strategy']
     span = f'{p["duration"]:g} s' if steps else 'until Ctrl-C'
     label = (f'run {p["scenario"]}/{strategy} {mode}'
-             f'{" single-process" if args.single_process else ""} ({span})')
+             f'{"" if layout == "nodes" else " " + LAYOUT_LABELS[layout]} ({span})')
     domain = lease.domain_id
     print(f'mre run: ROS_DOMAIN_ID={domain} ({lease.source}), discovery '
           f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}; from another shell: '
@@ -441,7 +472,7 @@ def _run(args: argparse.Namespace, lease: DomainLease, out: Path, base_path: Pat
     wall0 = time.monotonic()
     since_ns = time.time_ns()         # a continued --bag holds earlier runs before this
     try:
-        if args.single_process:
+        if layout == 'single':
             # the recorder joins the suite's process: the loop's messages reach it
             # without leaving the process (docs/benchmarks.md, session 7)
             inside = [argv for name, argv in extra if name == RECORDER]
@@ -452,9 +483,17 @@ def _run(args: argparse.Namespace, lease: DomainLease, out: Path, base_path: Pat
                                  + (in_process_args(inside[0]) if inside else []),
                                  env, logs / 'suite.log'))
         else:
-            for entry in NODES:
-                procs.append(Process(entry.name, [sys.executable, '-m', entry.module]
-                                     + ros_args, env, logs / f'{entry.name}.log'))
+            by_name = {e.name: e for e in NODES}
+            for group in LAYOUTS[layout]:
+                if len(group) == 1:
+                    entry = by_name[group[0]]
+                    procs.append(Process(entry.name, [sys.executable, '-m', entry.module]
+                                         + ros_args, env, logs / f'{entry.name}.log'))
+                else:
+                    procs.append(Process(SIDE_PROCESS, [
+                        sys.executable, '-m', SINGLE_PROCESS_MODULE,
+                        SINGLE_PROCESS_NODES, ','.join(group)] + ros_args,
+                        env, logs / f'{SIDE_PROCESS}.log'))
         loop_procs = list(procs)      # the loop; a recorder or bridge is not part of it
         for name, argv in extra:
             procs.append(Process(name, argv, env, logs / f'{name}.log'))
@@ -562,7 +601,7 @@ def _run(args: argparse.Namespace, lease: DomainLease, out: Path, base_path: Pat
     write_run(result, out)
     doc = json.loads((out / 'run.json').read_text())
     doc['suite'] = {
-        'mode': mode, 'single_process': bool(args.single_process),
+        'mode': mode, 'single_process': layout == 'single', 'layout': layout,
         'executor': os.environ.get('MRE_EXECUTOR', 'events'),
         'domain_id': domain, 'domain_source': lease.source,
         'discovery_range': env['ROS_AUTOMATIC_DISCOVERY_RANGE'],

@@ -63,9 +63,27 @@ NODE_NAMES: tuple[str, ...] = tuple(e.name for e in NODES)
 """The loop nodes' names (each also its /diagnostics status name)."""
 
 SINGLE_PROCESS_MODULE = 'mre_control.nodes.suite_process'
-"""All of :data:`NODES` in one process (``mre run --single-process``)."""
+"""Several of :data:`NODES` in one process (``mre run --single-process``: all of them;
+``--layout split``: the controller side)."""
 SINGLE_PROCESS_RECORD = '--record'
 """Its flag (before ``--ros-args``) for the bag recorder in the process too."""
+SINGLE_PROCESS_NODES = '--nodes'
+"""Its option (before ``--ros-args``): the names of the nodes it runs, comma-separated
+(default: all of :data:`NODES`)."""
+
+LAYOUTS: dict[str, tuple[tuple[str, ...], ...]] = {
+    'nodes': tuple((e.name,) for e in NODES),
+    'split': (('plant_simulator',),
+              ('hysteresis_observer', 'switching_controller', 'current_driver')),
+    'single': (NODE_NAMES,),
+}
+"""``mre run --layout``: the suite's processes, each a group of nodes. ``nodes``: one
+process per node (the executables, as ``ros2 launch`` starts them); ``split``: the plant
+in one process, the controller side (observer, controller, driver) in another, as a
+vehicle and its controller would be: the loop crosses two processes instead of three
+(docs/benchmarks.md, session 8); ``single``: all in one (``--single-process``)."""
+SIDE_PROCESS = 'controller_side'
+"""The name of ``split``'s controller-side process (pids.json, logs, --respawn)."""
 
 PLANT = 'plant_simulator'
 CONTROLLER = 'switching_controller'

@@ -40,6 +40,8 @@ def _series(t0: float, rate: float, n: int = 11, rss: int = 100 * 1024 * 1024):
     (['/v/bin/python', '-m', 'mre_control.nodes.current_driver', '--ros-args', '-p', 'x:=1'],
      'current_driver'),
     (['/v/bin/python', '-m', 'mre_control.nodes.suite_process', '--ros-args'], 'suite'),
+    (['/v/bin/python', '-m', 'mre_control.nodes.suite_process', '--nodes', 'a,b',
+      '--ros-args'], 'controller_side'),
     (['/v/bin/python', '-m', 'mre_control.nodes.bag_recorder', '--ros-args'], 'bag_recorder'),
     (['/v/bin/python', '-m', 'mre_control.cli', 'run', '--quiet'], bs.MONITOR),
     (['/v/bin/python3.11', '/v/bin/switching_controller', '--ros-args'],
@@ -73,10 +75,13 @@ def test_the_default_bench_compares_rclpy_when_native_is_the_default(monkeypatch
 def test_matrix_covers_rates_layouts_executors_and_the_recorder():
     configs = bs.matrix()
     keys = [c.key for c in configs]
-    assert len(keys) == len(set(keys)) == 3 * 2 * 2 + 2 + 2
+    assert len(keys) == len(set(keys)) == 3 * 2 * 2 + 2 + 2 + 2
     rt = [c for c in configs if c.rt_priority]
-    assert {(c.rate_hz, c.single_process, c.record) for c in rt} == {(1000.0, False, True),
-                                                                    (1000.0, True, True)}
+    assert {(c.rate_hz, c.single_process, c.split, c.record) for c in rt} == {
+        (1000.0, False, False, True), (1000.0, True, False, True), (1000.0, False, True, True)}
+    split = [c for c in configs if c.split]
+    assert sorted(c.key for c in split) == ['1000 Hz split events', '1000 Hz split events rt50']
+    assert split[0].run_args('OUT', 5.0)[-2:] == ['--layout', 'split']
     assert bs.suite_env('events', {}, rt[0].rt_priority)['MRE_RT_PRIORITY'] == '50'
     assert bs.suite_env('events', {})['MRE_RT_PRIORITY'] == '0'
     assert {c.rate_hz for c in configs} == {500.0, 1000.0, 2000.0}

@@ -73,15 +73,18 @@ def test_driver_publishes_the_failsafe_current_on_stop(ros_env, ros_client, sig)
 
 
 @pytest.mark.slow
-def test_single_process_suite_stops_on_the_failsafe_current(start_mre, tmp_path):
-    """`mre run --single-process`, Ctrl-C: the driver inside the one suite process still
-    publishes the fail-safe current before exiting, and the recorder (stopped after the
-    suite) has it as the run's last current."""
+@pytest.mark.parametrize('layout', [['--single-process'], ['--layout', 'split']],
+                         ids=['single-process', 'split'])
+def test_a_process_of_several_nodes_stops_on_the_failsafe_current(start_mre, tmp_path,
+                                                                  layout):
+    """`mre run --single-process` or `--layout split`, Ctrl-C: the driver inside a process
+    of several nodes still publishes the fail-safe current before exiting, and the
+    recorder (stopped after the loop) has it as the run's last current."""
     import time
 
     from mre_control.bag.reader import read_bag
     out = tmp_path / 'run'
-    proc = start_mre('run', '--single-process', '--duration', '0', '--quiet',
+    proc = start_mre('run', *layout, '--duration', '0', '--quiet',
                      '--set', 'failsafe_current=0.25', '--set', 'watchdog_timeout=10',
                      '--out', str(out))
     deadline = time.monotonic() + 60.0

@@ -15,6 +15,7 @@ import psutil
 import pytest
 
 from mre_control.simulation import COLUMNS, config_from_settings, simulate
+from mre_control.suite import NODE_NAMES
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -66,8 +67,9 @@ def test_real_time_run_closes_the_loop(run_mre, tmp_path):
     assert passive > 0.1 and closed < passive, (passive, closed)
 
 
-@pytest.mark.parametrize('layout', [[], ['--single-process'], ['--no-record']],
-                         ids=['processes', 'single-process', 'unrecorded'])
+@pytest.mark.parametrize('layout', [[], ['--single-process'], ['--layout', 'split'],
+                                    ['--no-record']],
+                         ids=['processes', 'single-process', 'split', 'unrecorded'])
 def test_lockstep_run_equals_simulate(run_mre, tmp_path, layout):
     """timeseries.csv equals the offline loop: read from the bag (a recorded run) or
     collected by the run monitor itself (--no-record)."""
@@ -79,6 +81,13 @@ def test_lockstep_run_equals_simulate(run_mre, tmp_path, layout):
     doc, cols = _read(out)
     reference = simulate(config_from_settings('sine', duration=0.5, settings=['k_sliding=20']))
     assert doc['suite']['samples'] == 500
+    loop = {'split': {'plant_simulator', 'controller_side'}, 'single-process': {'suite'}}
+    recorder = set() if '--no-record' in layout or '--single-process' in layout else {
+        'bag_recorder'}
+    key = 'split' if 'split' in layout else ('single-process' if '--single-process' in layout
+                                              else 'nodes')
+    assert set(doc['suite']['exit_codes']) == loop.get(key, set(NODE_NAMES)) | recorder
+    assert doc['suite']['layout'] == {'split': 'split', 'single-process': 'single'}.get(key, key)
     for name in COLUMNS:
         np.testing.assert_array_equal(cols[name], reference.columns[name], err_msg=name)
     # run.json writes NaN (a run that does not settle) as null, as `mre simulate` does
