@@ -193,13 +193,15 @@ class PlantSimulatorNode(ControlPathNode):
         self._start()
 
     def _start(self) -> None:
-        self.running = True
-        self._start_mono = time.monotonic()
-        self.t0 = now_ns(self)
+        # The log first: a node's first log call took 17-22 ms here (rclpy), and the clock
+        # starts after it (with t0 before it, every run began 22 periods behind).
         self.get_logger().info(
             f'{"lockstep" if self.lockstep else "real time"} at {self.rate_hz:g} Hz, '
             f'scenario {self.values["scenario"]}, '
             f'{f"{self.duration:g} s" if self.steps else "no end"}')
+        self.running = True
+        self._start_mono = time.monotonic()
+        self.t0 = now_ns(self)
         if self.lockstep:
             period = min(self.values['lockstep_retry'], self.values['lockstep_timeout']) / 2
             self._step_timer = self.create_timer(max(period, 1e-3), self._lockstep_check)

@@ -153,6 +153,33 @@ def test_controller_kill_9_failsafe_respawn_and_the_loop_closes_again(start_mre,
     check_controller_outage(out / 'bag', kill_ns)
 
 
+def test_split_controller_side_kill_9_is_respawned_and_the_loop_closes_again(start_mre,
+                                                                            tmp_path):
+    """``--layout split``: the observer, controller and driver share one process; killed,
+    ``--respawn`` starts it again and the plant gets computed currents again. (Nothing
+    commands the fail-safe current meanwhile: the driver died too, and the plant holds
+    the last current; docs/reliability.md.)"""
+    out = tmp_path / 'split'
+    proc = start_mre('run', '--layout', 'split', '--respawn', '--respawn-delay', '1',
+                     '--scenario', 'random', '--duration', '14', '--out', str(out), '--quiet')
+    assert wait_for(lambda: 'controller_side' in read_pids(out), 40.0), proc.poll()
+    time.sleep(4.0)                                   # the loop has closed
+    victim = read_pids(out)['controller_side']
+    assert '--nodes' in psutil.Process(victim).cmdline()
+    kill_ns = time.time_ns()
+    os.kill(victim, signal.SIGKILL)
+    assert wait_for(lambda: read_pids(out).get('controller_side') != victim, 10.0)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 0, stdout + stderr
+    suite = json.loads((out / 'run.json').read_text())['suite']
+    assert suite['layout'] == 'split' and suite['died'] == []
+    assert [(r['node'], r['exit_code']) for r in suite['restarts']] == [
+        ('controller_side', -9)]
+    force = read_bag(out / 'bag', topics=[topics.FORCE])[topics.FORCE]
+    after = force.stamps_ns > kill_ns + 1e9                   # the respawn delay
+    assert after.sum() >= 500, after.sum()                    # computed again
+
+
 def check_controller_outage(bag: Path, kill_ns: int) -> None:
     """What the bag of a run whose controller was killed at ``kill_ns`` (wall clock) and
     restarted must show, in the plant's samples: their stamps (scheduled wall-clock

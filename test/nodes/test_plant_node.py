@@ -113,6 +113,34 @@ def test_real_time_clock_and_zero_order_hold(ros):
     assert len(stamps) > 100                              # loose: the machine may be busy
 
 
+def test_the_sample_clock_starts_after_the_start_up_log(ros, monkeypatch):
+    """A node's first log call took 17-22 ms (rclpy); with the run's t0 read before it,
+    every run began 22 periods behind (counted as missed). t0 is read after it."""
+    import time
+
+    from mre_sim.nodes.plant_simulator import PlantSimulatorNode
+    logged: list[int] = []
+    real = PlantSimulatorNode.get_logger
+
+    class SlowLog:
+        def __init__(self, log):
+            self._log = log
+
+        def info(self, message, *args, **kwargs):
+            if message.startswith('real time at'):
+                time.sleep(0.05)
+                logged.append(time.time_ns())
+            return self._log.info(message, *args, **kwargs)
+
+        def __getattr__(self, name):
+            return getattr(self._log, name)
+
+    monkeypatch.setattr(PlantSimulatorNode, 'get_logger', lambda self: SlowLog(real(self)))
+    node, _, states, _, _ = _plant(ros, duration=0.3)
+    assert logged and node.t0 >= logged[0]
+    assert _stamp(states[0]) == node.t0
+
+
 def test_real_time_holds_the_latest_current(ros):
     node, pub, states, _, _ = _plant(ros)
     assert ros.spin_until(lambda: len(states) > 3)
