@@ -150,7 +150,7 @@ def run_bench(out: Path, repeats: int | None = 5, *, offline_part: bool = True,
               'round robin')
         suite = bs.run_suite(configs, reps, duration, runs_dir)
         result['suite'] = suite
-        print(bs.format_suite(suite['summary'], suite['goals']))
+        print(bs.format_suite(suite['summary'], suite['goals'], suite.get('goals_also')))
     result['loadavg_end'] = os.getloadavg()
     _write(out, result)
     return result

@@ -615,6 +615,27 @@ GOALS = (
 """Issue 5's goals at 1000 Hz, real time, recording on (the default executor)."""
 
 
+ALSO_FOR = (SuiteConfig(rt_priority=RT_PRIORITY), SuiteConfig(split=True),
+            SuiteConfig(split=True, rt_priority=RT_PRIORITY),
+            SuiteConfig(single_process=True, rt_priority=RT_PRIORITY))
+"""Where the goals are evaluated too, beside the default (the issue's goals are for the
+default layout and scheduling): its layout or process layout's goals (multi-process:
+the first four; single-process: the last) for each of these configurations."""
+
+
+def goals_for(cfg: SuiteConfig) -> tuple[Goal, ...]:
+    """:data:`GOALS` for ``cfg`` instead of the default of its layout."""
+    default = SuiteConfig(single_process=cfg.single_process).key
+    return tuple(Goal(g.what, cfg.key, g.figure, g.limit, g.unit) for g in GOALS
+                 if g.config == default)
+
+
+def evaluate_also(summary: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """The goals for :data:`ALSO_FOR`'s configurations that were measured."""
+    return [g for cfg in ALSO_FOR if cfg.key in summary
+            for g in evaluate_goals(summary, goals_for(cfg))]
+
+
 def evaluate_goals(summary: Mapping[str, Mapping[str, Any]], goals: Sequence[Goal] = GOALS
                    ) -> list[dict[str, Any]]:
     """Each goal with the measured median (and spread) and ``met`` / ``not met`` /
@@ -658,9 +679,11 @@ MAIN_COLUMNS = (
 
 
 def format_suite(summary: Mapping[str, Mapping[str, Any]],
-                 goals: Sequence[Mapping[str, Any]] | None = None) -> str:
+                 goals: Sequence[Mapping[str, Any]] | None = None,
+                 also: Sequence[Mapping[str, Any]] | None = None) -> str:
     """The suite's tables (Markdown): main figures, CPU and RSS per node, lost messages
-    per topic, the recorder's overhead, the goals."""
+    per topic, the recorder's overhead, the goals (``also``: for other configurations,
+    :func:`evaluate_also`)."""
     out = []
     rows = []
     for key, e in summary.items():
@@ -734,6 +757,13 @@ def format_suite(summary: Mapping[str, Mapping[str, Any]],
         out.append(f'\nGoals of issue 5 ({SuiteConfig().key} / single-process, recording '
                    'on; median):\n')
         out.append(markdown_table(['goal', 'target', 'measured', 'verdict'], rows))
+    if also:
+        rows = [[g['config'], g['goal'], f'≤ {g["limit"]:g} {g["unit"]}',
+                 fmt_stat(g['measured']), g['verdict']] for g in also]
+        out.append('\nThe same goals for the other configurations measured (real-time '
+                   'priority, the split layout):\n')
+        out.append(markdown_table(['configuration', 'goal', 'target', 'measured',
+                                   'verdict'], rows))
     return '\n'.join(out)
 
 
@@ -775,7 +805,8 @@ def run_suite(configs: Sequence[SuiteConfig], repeats: int = 5, duration: float 
     return {'duration_s': duration, 'repeats': repeats, 'configs': [c.key for c in configs],
             'runs_dir': None if tmp else str(base), 'loadavg_start': load0,
             'loadavg_end': os.getloadavg(), 'elapsed_s': time.time() - t0,
-            'runs': runs, 'summary': summary, 'goals': evaluate_goals(summary)}
+            'runs': runs, 'summary': summary, 'goals': evaluate_goals(summary),
+            'goals_also': evaluate_also(summary)}
 
 
 # --- soak -------------------------------------------------------------------------------

@@ -217,6 +217,27 @@ def test_goals_are_met_not_met_or_not_measured():
                                            '1000 Hz single-process events'}
 
 
+def test_the_goals_are_also_evaluated_for_rt_and_the_split_layout_where_measured():
+    def s(v):
+        return {'median': v, 'min': v, 'max': v, 'n': 1}
+    split_rt = bs.SuiteConfig(split=True, rt_priority=bs.RT_PRIORITY).key
+    single_rt = bs.SuiteConfig(single_process=True, rt_priority=bs.RT_PRIORITY).key
+    summary = {split_rt: {'runs': 1, 'failed': 0, 'figures': {
+                   'latency_ms.p99': s(0.8), 'missed_late_pct': s(0.2),
+                   'lost_max_pct': s(0.0), 'cpu_loop_total_pct': s(80)}},
+               single_rt: {'runs': 1, 'failed': 0, 'figures': {'latency_ms.p99': s(0.45)}}}
+    got = {(g['config'], g['goal']): g['verdict'] for g in bs.evaluate_also(summary)}
+    assert got == {
+        (split_rt, 'multi-process end-to-end p99'): 'met',
+        (split_rt, 'multi-process missed or late periods'): 'not met',
+        (split_rt, 'multi-process lost messages (worst topic)'): 'met',
+        (split_rt, 'multi-process total CPU (loop)'): 'met',
+        (single_rt, 'single-process end-to-end p99'): 'met'}     # unmeasured: left out
+    text = bs.format_suite(summary, bs.evaluate_goals(summary), bs.evaluate_also(summary))
+    assert f'| {split_rt} | multi-process missed or late periods | ≤ 0.1 % | 0.2 | not met |' \
+        in text
+
+
 def test_fmt_stat_and_markdown_table():
     assert bs.fmt_stat(None) == 'n/a'
     assert bs.fmt_stat({'median': 1.23456, 'min': 1.0, 'max': 2.0, 'n': 3}) == '1.23 (1–2)'
