@@ -428,7 +428,7 @@ def _run(args: argparse.Namespace, lease: DomainLease, out: Path, base_path: Pat
     env = _env(out, lease.domain_id)
     if args.rt_priority is not None:
         env[RT_PRIORITY_ENV] = str(args.rt_priority)
-    apply_rt_priority(env, control_path=False)     # the monitor: off the control path
+    apply_rt_priority(env, control_path=False, background=True)   # the monitor: off the loop
     logs = out / 'logs'
     logs.mkdir(exist_ok=True)
     ros_args = ['--ros-args', '--params-file', str(base_path), '--params-file', str(ov_path)]

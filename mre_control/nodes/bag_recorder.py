@@ -475,7 +475,7 @@ def main(args: list[str] | None = None) -> int:
     # stop_hooks: a signal ends the spin loop and close() runs after it. With rclpy's
     # own handlers, SIGINT raised KeyboardInterrupt inside the chunk-flush timer's
     # os.write and left a bag whose index rosbags could not read (a fresh-clone test run).
-    return run_nodes([BagRecorder], args=args, stop_hooks=True)
+    return run_nodes([BagRecorder], args=args, stop_hooks=True, background=True)
 
 
 if __name__ == '__main__':

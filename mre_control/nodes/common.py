@@ -639,7 +639,8 @@ RT_PRIORITY_ENV = 'MRE_RT_PRIORITY'
 path (plant, controller, driver, the single-process suite). The suite's other processes
 (observer, recorder, bridge, the run monitor) stay under the normal scheduler at nice
 SIDE_NICE, so they still beat ordinary load but never preempt the loop. Unset or 0:
-normal scheduling for all."""
+normal scheduling for the loop, and SCHED_BATCH for those (see
+:func:`apply_rt_priority`)."""
 SIDE_NICE = -10
 """Nice value of the processes off the control path when MRE_RT_PRIORITY is set. (Under
 SCHED_FIFO at a lower priority, the run monitor received only 10-20 % of the state
@@ -647,17 +648,27 @@ samples; at nice -10, 35-70 %: see docs/benchmarks.md.)"""
 
 
 def apply_rt_priority(environ: Mapping[str, str] = os.environ,
-                      control_path: bool = True) -> int:
+                      control_path: bool = True, background: bool = False) -> int:
     """Put this process (and the threads it starts afterwards: call it before
     ``rclpy.init`` so the DDS threads inherit it) under SCHED_FIFO at the priority
     ``$MRE_RT_PRIORITY`` (``control_path``), or at nice :data:`SIDE_NICE` (otherwise);
     return the priority set (the nice value off the control path), 0 if none.
+
+    Without ``$MRE_RT_PRIORITY``, a ``background`` process (off the loop: the observer,
+    the recorder, the bridge, the run monitor) goes under SCHED_BATCH, which needs no
+    privilege: it keeps its fair share of the CPU (it cannot be starved, as under
+    SCHED_IDLE) but its wake-ups do not preempt the loop's; the loop's processes run
+    under SCHED_OTHER. Measured on the 2-core VM, one process per node, 4 alternating
+    rounds: missed or late periods 2.7 against 6.1 %, p99 1.46 against 1.74 ms; with
+    the loop under SCHED_BATCH too, no better than neither (docs/benchmarks.md,
+    session 8).
 
     Raises ValueError for a value outside 0..99. Without the privilege (CAP_SYS_NICE or
     an RLIMIT_RTPRIO) it warns on stderr and leaves the process as it was: a run must
     not fail because it could not get real-time priority."""
     text = environ.get(RT_PRIORITY_ENV, '').strip()
     if not text:
+        _normal_scheduling(batch=background)
         return 0
     try:
         prio = int(text)
@@ -667,6 +678,7 @@ def apply_rt_priority(environ: Mapping[str, str] = os.environ,
         raise ValueError(f'{RT_PRIORITY_ENV}={text!r} is invalid: must be an integer in '
                          '0..99 (0: normal scheduling)')
     if prio == 0:
+        _normal_scheduling(batch=background)
         return 0
     try:
         if not control_path:
@@ -679,6 +691,18 @@ def apply_rt_priority(environ: Mapping[str, str] = os.environ,
               'with normal scheduling', file=sys.stderr)
         return 0
     return prio
+
+
+def _normal_scheduling(batch: bool) -> None:
+    """SCHED_BATCH (``batch``) or SCHED_OTHER for this process and the threads it starts
+    afterwards, whatever it inherited (``mre run`` itself is a background process, and
+    its children inherit its policy); where the platform has neither, nothing changes."""
+    try:
+        policy = os.SCHED_BATCH if batch else os.SCHED_OTHER
+        if os.sched_getscheduler(0) != policy:
+            os.sched_setscheduler(0, policy, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass
 
 
 def _exit_anyway(code: int) -> None:
@@ -702,7 +726,8 @@ def freeze_start_up_objects() -> None:
 
 
 def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None,
-              stop_hooks: bool = False, control_path: bool = False) -> int:
+              stop_hooks: bool = False, control_path: bool = False,
+              background: bool = False) -> int:
     """``main()`` of the suite's executables: init, build the nodes, spin them on one
     executor, shut down cleanly; return the exit code.
 
@@ -712,7 +737,8 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
 
     ``control_path``: the process is on the loop's critical path and takes the
     real-time priority of ``$MRE_RT_PRIORITY``; other processes take a lower one (see
-    :func:`apply_rt_priority`).
+    :func:`apply_rt_priority`); ``background``: off the loop, under SCHED_BATCH without
+    real-time priority.
 
     ``stop_hooks``: a node's ``on_shutdown()`` must still publish (the driver's fail-safe
     current). rclpy's handlers shut the context down before any Python code runs, so
@@ -727,7 +753,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
     except (AttributeError, ValueError, RuntimeError):
         pass
     try:
-        apply_rt_priority(control_path=control_path)
+        apply_rt_priority(control_path=control_path, background=background)
     except ValueError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 2

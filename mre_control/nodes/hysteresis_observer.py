@@ -120,7 +120,7 @@ class HysteresisObserverNode(ControlPathNode):
 
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of the ``hysteresis_observer`` executable."""
-    return run_nodes([HysteresisObserverNode], args)
+    return run_nodes([HysteresisObserverNode], args, background=True)
 
 
 if __name__ == '__main__':

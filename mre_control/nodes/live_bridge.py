@@ -379,7 +379,7 @@ class LiveBridgeNode(Node):
 
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of the ``live_bridge`` executable."""
-    return run_nodes([LiveBridgeNode], args)
+    return run_nodes([LiveBridgeNode], args, background=True)
 
 
 if __name__ == '__main__':

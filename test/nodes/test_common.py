@@ -171,6 +171,26 @@ def test_processes_off_the_control_path_take_a_higher_nice_priority():
     assert done.stdout.split()[0] in ('-10', '0'), done.stdout + done.stderr  # 0: no privilege
 
 
+def test_without_rt_priority_the_background_runs_batch_and_the_loop_normal():
+    """SCHED_BATCH off the loop (observer, recorder, bridge, monitor); the loop's
+    processes go back to SCHED_OTHER even when they inherited SCHED_BATCH (``mre run``,
+    their parent, is a background process)."""
+    import os
+    import subprocess
+    import sys
+    code = ('import os, sys; from mre_control.nodes.common import apply_rt_priority; '
+            'os.sched_setscheduler(0, int(sys.argv[1]), os.sched_param(0)); '
+            'apply_rt_priority(control_path=sys.argv[2] == "loop", '
+            'background=sys.argv[2] == "background"); print(os.sched_getscheduler(0))')
+    env = {k: v for k, v in os.environ.items() if k != 'MRE_RT_PRIORITY'}
+    for start in (os.SCHED_OTHER, os.SCHED_BATCH):
+        for role, want in (('background', os.SCHED_BATCH), ('loop', os.SCHED_OTHER)):
+            done = subprocess.run([sys.executable, '-c', code, str(start), role], env=env,
+                                  capture_output=True, text=True, timeout=60)
+            assert done.returncode == 0, done.stderr
+            assert int(done.stdout) == want, (start, role, done.stdout)
+
+
 def test_loop_stats_window_quantiles_follow_the_samples():
     """Window and run quantiles from the histograms: within a bin (2.3 %) of the exact
     ones, never above the maximum, and the window starts afresh after each call."""
