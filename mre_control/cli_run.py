@@ -365,7 +365,7 @@ def run_command(args: argparse.Namespace) -> int:
     )
 
     try:
-        run_layout(args)                 # (checked before anything starts)
+        layout = run_layout(args)        # (checked before anything starts)
     except ValueError as exc:
         print(f'mre run: {exc}', file=sys.stderr)
         return 2
@@ -397,17 +397,19 @@ def run_command(args: argparse.Namespace) -> int:
     write_params_file(ov_path, overrides)
     lease = resolve_domain(args.domain_id, os.environ)
     try:
-        return _run(args, lease, out, base_path, overrides, eff, extra, steps, rate, bag)
+        return _run(args, layout, lease, out, base_path, overrides, eff, extra, steps, rate,
+                    bag)
     finally:
         lease.release()
 
 
-def _run(args: argparse.Namespace, lease: DomainLease, out: Path, base_path: Path,
-         overrides: dict[str, dict[str, Any]], eff: dict[str, dict[str, Any]],
-         extra: list[tuple[str, list[str]]], steps: int, rate: float,
-         bag: Path | None) -> int:
-    """The run itself, on the domain of ``lease`` (see :func:`run_command`); the time
-    series comes from ``bag`` when the run is recorded, else from the monitor."""
+def _run(args: argparse.Namespace, layout: str, lease: DomainLease, out: Path,
+         base_path: Path, overrides: dict[str, dict[str, Any]],
+         eff: dict[str, dict[str, Any]], extra: list[tuple[str, list[str]]], steps: int,
+         rate: float, bag: Path | None) -> int:
+    """The run itself in ``layout`` (:func:`run_layout`), on the domain of ``lease`` (see
+    :func:`run_command`); the time series comes from ``bag`` when the run is recorded,
+    else from the monitor."""
     import numpy as np
     import rclpy
     from rclpy.context import Context
@@ -423,7 +425,6 @@ def _run(args: argparse.Namespace, lease: DomainLease, out: Path, base_path: Pat
     from mre_control.suite import CONTROLLER, NODE_NAMES, NODES, PLANT, config_from_params
 
     p = eff[PLANT]
-    layout = run_layout(args)
     ov_path = out / 'params_overrides.yaml'
     env = _env(out, lease.domain_id)
     if args.rt_priority is not None:

@@ -71,10 +71,14 @@ SINGLE_PROCESS_NODES = '--nodes'
 """Its option (before ``--ros-args``): the names of the nodes it runs, comma-separated
 (default: all of :data:`NODES`)."""
 
+PLANT = 'plant_simulator'
+CONTROLLER = 'switching_controller'
+OBSERVER = 'hysteresis_observer'
+DRIVER = 'current_driver'
+
 LAYOUTS: dict[str, tuple[tuple[str, ...], ...]] = {
     'nodes': tuple((e.name,) for e in NODES),
-    'split': (('plant_simulator',),
-              ('hysteresis_observer', 'switching_controller', 'current_driver')),
+    'split': ((PLANT,), (OBSERVER, CONTROLLER, DRIVER)),
     'single': (NODE_NAMES,),
 }
 """``mre run --layout``: the suite's processes, each a group of nodes. ``nodes``: one
@@ -84,11 +88,6 @@ vehicle and its controller would be: the loop crosses two processes instead of t
 (docs/benchmarks.md, session 8); ``single``: all in one (``--single-process``)."""
 SIDE_PROCESS = 'controller_side'
 """The name of ``split``'s controller-side process (pids.json, logs, --respawn)."""
-
-PLANT = 'plant_simulator'
-CONTROLLER = 'switching_controller'
-OBSERVER = 'hysteresis_observer'
-DRIVER = 'current_driver'
 
 
 def node_class(entry: SuiteNode) -> type:

@@ -924,13 +924,6 @@ static void waitset_dealloc(WaitSet * self)
   Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
-static int64_t monotonic_ns(void)
-{
-  struct timespec ts;
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
-}
-
 static inline void cpu_relax(void)
 {
 #if defined(__x86_64__) || defined(__i386__)
@@ -986,7 +979,7 @@ static unsigned long long events_wait(WaitSet * self, int64_t sleep_end, int64_t
 
 /* rcl_wait, without the GIL: one wait until ``sleep_end``, then zero-timeout waits until
  * ``end``. Returns the mask, or -1 with ``*err`` set. */
-static long long rcl_events(WaitSet * self, int64_t sleep_end, int64_t end, rcl_ret_t * err)
+static long long rcl_wait_until(WaitSet * self, int64_t sleep_end, int64_t end, rcl_ret_t * err)
 {
   int64_t timeout = sleep_end - monotonic_ns();
   for (;;) {
@@ -1062,7 +1055,7 @@ static PyObject * waitset_wait(WaitSet * self, PyObject * args)
   }
   Py_BEGIN_ALLOW_THREADS
   mask = self->events ? (long long)events_wait(self, sleep_end, end, quiet)
-                      : rcl_events(self, sleep_end, end, &err);
+                      : rcl_wait_until(self, sleep_end, end, &err);
   Py_END_ALLOW_THREADS
   for (Py_ssize_t i = 0; i < self->n; ++i) {
     self->r[i]->busy -= 1;

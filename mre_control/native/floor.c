@@ -50,13 +50,6 @@ static char error_text[1200] = "no result";
   rcutils_reset_error(); return -1; } } while (0)
 #define TRY(call) do { if ((call) != 0) { return -1; } } while (0)
 
-static int64_t now_ns(void)
-{
-  struct timespec ts;
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
-}
-
 static double cpu_s(void)
 {
   struct rusage r;
@@ -180,13 +173,13 @@ static int run_plant(double rate, double duration, double timeout)
   int64_t * lat = calloc((size_t)steps + 16, sizeof *lat);
   size_t n_lat = 0;
   long k = 0;
-  const int64_t end = now_ns() + (int64_t)(timeout * 1e9);
+  const int64_t end = monotonic_ns() + (int64_t)(timeout * 1e9);
   int64_t t0 = -1, ready_at = -1;
   double cpu0 = 0.0;
   rcl_subscription_t * subs[] = {&sub};
   int ready[1];
-  while (now_ns() < end) {
-    int64_t now = now_ns();
+  while (monotonic_ns() < end) {
+    int64_t now = monotonic_ns();
     if (t0 < 0) {
       size_t count = 0;
       CHECK(rcl_publisher_get_subscription_count(&pub, &count));
@@ -218,12 +211,12 @@ static int run_plant(double rate, double duration, double timeout)
       rmw_message_info_t info;
       while (rcl_take(&sub, &in, &info, NULL) == RCL_RET_OK) {
         if (n_lat < (size_t)steps + 16) {
-          lat[n_lat++] = now_ns() - stamp_ns(&in.header.stamp);
+          lat[n_lat++] = monotonic_ns() - stamp_ns(&in.header.stamp);
         }
       }
     }
   }
-  double loop_s = t0 >= 0 ? (now_ns() - t0) * 1e-9 : 0.0;
+  double loop_s = t0 >= 0 ? (monotonic_ns() - t0) * 1e-9 : 0.0;
   print_result("plant", loop_s > 0 ? 100.0 * (cpu_s() - cpu0) / loop_s : 0.0, lat, n_lat, k);
   return 0;
 }
@@ -242,16 +235,16 @@ static int run_controller(double timeout)
   sensor_msgs__msg__JointState__init(&in);
   geometry_msgs__msg__WrenchStamped out;
   geometry_msgs__msg__WrenchStamped__init(&out);
-  const int64_t end = now_ns() + (int64_t)(timeout * 1e9);
+  const int64_t end = monotonic_ns() + (int64_t)(timeout * 1e9);
   int64_t first = -1, last = -1;
   double cpu0 = 0.0;
   rcl_subscription_t * subs[] = {&sub};
   int ready[1];
-  while (now_ns() < end && !(last >= 0 && now_ns() - last > IDLE_END_NS)) {
+  while (monotonic_ns() < end && !(last >= 0 && monotonic_ns() - last > IDLE_END_NS)) {
     TRY(wait_subs(&r, subs, 1, 50000000LL, ready));
     rmw_message_info_t info;
     while (ready[0] && rcl_take(&sub, &in, &info, NULL) == RCL_RET_OK) {
-      last = now_ns();
+      last = monotonic_ns();
       if (first < 0) {
         first = last;
         cpu0 = cpu_s();
@@ -261,7 +254,7 @@ static int run_controller(double timeout)
       CHECK(rcl_publish(&pub, &out, NULL));
     }
   }
-  double loop_s = first >= 0 ? (now_ns() - first - IDLE_END_NS) * 1e-9 : 0.0;
+  double loop_s = first >= 0 ? (monotonic_ns() - first - IDLE_END_NS) * 1e-9 : 0.0;
   print_result("controller", loop_s > 0 ? 100.0 * (cpu_s() - cpu0) / loop_s : 0.0, NULL, 0, 0);
   return 0;
 }
@@ -290,16 +283,16 @@ static int run_driver(double timeout)
     ring[i] = -1;
   }
   int head = 0;
-  const int64_t end = now_ns() + (int64_t)(timeout * 1e9);
+  const int64_t end = monotonic_ns() + (int64_t)(timeout * 1e9);
   int64_t first = -1, last = -1;
   double cpu0 = 0.0;
   rcl_subscription_t * subs[] = {&sub_state, &sub_force};
   int ready[2];
-  while (now_ns() < end && !(last >= 0 && now_ns() - last > IDLE_END_NS)) {
+  while (monotonic_ns() < end && !(last >= 0 && monotonic_ns() - last > IDLE_END_NS)) {
     TRY(wait_subs(&r, subs, 2, 50000000LL, ready));
     rmw_message_info_t info;
     while (ready[0] && rcl_take(&sub_state, &in, &info, NULL) == RCL_RET_OK) {
-      last = now_ns();
+      last = monotonic_ns();
       if (first < 0) {
         first = last;
         cpu0 = cpu_s();
@@ -324,7 +317,7 @@ static int run_driver(double timeout)
       CHECK(rcl_publish(&pub, &out, NULL));
     }
   }
-  double loop_s = first >= 0 ? (now_ns() - first - IDLE_END_NS) * 1e-9 : 0.0;
+  double loop_s = first >= 0 ? (monotonic_ns() - first - IDLE_END_NS) * 1e-9 : 0.0;
   print_result("driver", loop_s > 0 ? 100.0 * (cpu_s() - cpu0) / loop_s : 0.0, NULL, 0, 0);
   return 0;
 }

@@ -1,13 +1,23 @@
-/* What mre_control's two native extensions (_fastpath, _floor) share: ROS stamps as
- * integer nanoseconds, and the suite's QoS (keep last, volatile; reliable for the
- * commands, best effort for the sensor topics; see mre_control/nodes/common.py). */
+/* What mre_control's two native extensions (_fastpath, _floor) share: the monotonic
+ * clock and ROS stamps as integer nanoseconds, and the suite's QoS (keep last, volatile;
+ * reliable for the commands, best effort for the sensor topics; see
+ * mre_control/nodes/common.py). */
 #ifndef MRE_CONTROL_NATIVE_ROS_COMMON_H
 #define MRE_CONTROL_NATIVE_ROS_COMMON_H
 
 #include <stdint.h>
+#include <time.h>
 
 #include <builtin_interfaces/msg/time.h>
 #include <rmw/qos_profiles.h>
+
+/* CLOCK_MONOTONIC [ns]. */
+static inline int64_t monotonic_ns(void)
+{
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
 
 /* header.stamp -> ns (sec * 1e9 + nanosec). */
 static inline int64_t stamp_ns(const builtin_interfaces__msg__Time * t)
