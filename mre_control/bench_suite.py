@@ -68,16 +68,21 @@ class SuiteConfig:
     split: bool = False
     """``mre run --layout split``: the plant, and the controller side in one process
     (multi-process, two processes on the loop instead of three)."""
+    cpus: str = ''
+    """``mre run --cpus`` of the run; empty: its default, ``auto`` (the loop on one CPU
+    where that pays, :mod:`mre_control.cpus`)."""
 
     @property
     def key(self) -> str:
         """A readable, unique name: ``1000 Hz multi-process events``."""
         layout = ('single-process' if self.single_process
                   else 'split' if self.split else 'multi-process')
+        cpus = ' unpinned' if self.cpus == 'none' else f' cpus {self.cpus}' if self.cpus else ''
         return (f'{self.rate_hz:g} Hz {layout} {self.executor}'
                 f'{"" if self.record else " no-record"}'
                 f'{f" rt{self.rt_priority}" if self.rt_priority else ""}'
-                f'{f" {self.transport}" if self.transport else ""}')
+                f'{f" {self.transport}" if self.transport else ""}'
+                f'{cpus}')
 
     @property
     def slug(self) -> str:
@@ -94,6 +99,8 @@ class SuiteConfig:
             args += ['--layout', 'split']
         if not self.record:
             args.append('--no-record')
+        if self.cpus:
+            args += ['--cpus', self.cpus]
         return args
 
 
@@ -103,7 +110,8 @@ def matrix(rates: Sequence[float] = RATES, executors: Sequence[str] = EXECUTORS,
     recorder's overhead: the same without recording at :data:`GOAL_RATE` (events); and
     each of ``transports`` named explicitly at :data:`GOAL_RATE` (events, recording on
     and off), to compare with the default; and the two-process layout (``split``) at
-    :data:`GOAL_RATE`, with and without real-time priority."""
+    :data:`GOAL_RATE`, with and without real-time priority; and both layouts without the
+    default's CPU plan (``--cpus none``)."""
     configs = [SuiteConfig(float(r), sp, ex) for r in rates for sp in (False, True)
                for ex in executors]
     if any(float(r) == GOAL_RATE for r in rates):
@@ -118,6 +126,8 @@ def matrix(rates: Sequence[float] = RATES, executors: Sequence[str] = EXECUTORS,
         # the loop over two processes (mre run --layout split)
         configs += [SuiteConfig(GOAL_RATE, split=True, rt_priority=rt)
                     for rt in (0, RT_PRIORITY)]
+        # the default's CPU plan against none (auto pins the loop to one CPU)
+        configs += [SuiteConfig(GOAL_RATE, split=sp, cpus='none') for sp in (False, True)]
     return configs
 
 
@@ -160,6 +170,7 @@ def suite_env(executor: str = 'events', base: Mapping[str, str] | None = None,
     localhost discovery, a private domain id (kept if already set)."""
     env = dict(os.environ if base is None else base)
     env['MRE_RT_PRIORITY'] = str(int(rt_priority))
+    env.pop('MRE_CPUS', None)              # mre run's default plan, unless a config names one
     env.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 101))
     local_dds_env(env)
     env['MRE_EXECUTOR'] = executor
@@ -616,7 +627,7 @@ GOALS = (
 
 
 ALSO_FOR = (SuiteConfig(rt_priority=RT_PRIORITY), SuiteConfig(split=True),
-            SuiteConfig(split=True, rt_priority=RT_PRIORITY),
+            SuiteConfig(split=True, rt_priority=RT_PRIORITY), SuiteConfig(cpus='none'),
             SuiteConfig(single_process=True, rt_priority=RT_PRIORITY))
 """Where the goals are evaluated too, beside the default (the issue's goals are for the
 default layout and scheduling): its layout or process layout's goals (multi-process:

@@ -30,10 +30,11 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 from mre_control.core.controller import STRATEGIES
 from mre_control.core.errors import ParameterError
+from mre_control.cpus import AUTO, AUTO_MAX_RATE_HZ, CPUS_ENV, CpuPlan, parse_plan, resolve_plan
 from mre_control.domain import DomainLease, local_dds_env, resolve_domain
 from mre_control.simulation import SCENARIOS
 from mre_control.suite import (
@@ -90,6 +91,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                         '(the other processes, this one included, get nice -10); needs '
                         'CAP_SYS_NICE or root, else a warning and normal scheduling '
                         '(default: $MRE_RT_PRIORITY, else off)')
+    p.add_argument('--cpus', type=_cpus, default=None, metavar='auto|none|LOOP[/SIDE]',
+                   help='CPUs of the loop\'s processes (plant, controller, driver) and of '
+                        'the rest, such as 1/0; auto: the loop on one CPU and the rest on '
+                        f'the others up to {AUTO_MAX_RATE_HZ:g} Hz, with two CPUs or more, '
+                        'without --rt-priority and not in one process (default: $MRE_CPUS, '
+                        'else auto)')
     p.add_argument('--layout', choices=sorted(LAYOUTS), default=None,
                    help='the suite\'s processes: nodes (one per node, default), split (the '
                         'plant; the observer, controller and driver in a second), single '
@@ -140,6 +147,29 @@ def _rt_priority(text: str) -> int:
     if value > 99:
         raise argparse.ArgumentTypeError(f'{text!r} is not a priority in 0..99')
     return value
+
+
+def _cpus(text: str) -> str:
+    if text.strip().lower() != AUTO:
+        try:
+            parse_plan(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    return text.strip()
+
+
+def run_cpu_plan(args: argparse.Namespace, layout: str, rate_hz: float,
+                 environ: Mapping[str, str]) -> CpuPlan | None:
+    """The run's CPU plan (:mod:`mre_control.cpus`): ``--cpus``, else ``$MRE_CPUS``,
+    else ``auto``. ValueError for a malformed plan or a CPU this process may not use."""
+    from mre_control.nodes.common import RT_PRIORITY_ENV
+    text = args.cpus if getattr(args, 'cpus', None) else environ.get(CPUS_ENV, '') or AUTO
+    rt = args.rt_priority if args.rt_priority is not None else environ.get(RT_PRIORITY_ENV)
+    try:
+        rt_priority = int(rt or 0)
+    except ValueError:
+        rt_priority = 0           # (the nodes refuse it, with the reason)
+    return resolve_plan(text, os.sched_getaffinity(0), rate_hz, layout, rt_priority)
 
 
 def _non_negative_int(text: str) -> int:
@@ -393,23 +423,29 @@ def run_command(args: argparse.Namespace) -> int:
     rate = float(p['rate_hz'])
     steps = int(round(p['duration'] * rate))
     config_from_params(eff, duration=p['duration'] or 1.0)   # refuse bad settings early
+    try:
+        cpus = run_cpu_plan(args, layout, rate, os.environ)
+    except ValueError as exc:
+        print(f'mre run: --cpus: {exc}', file=sys.stderr)
+        return 2
     ov_path = out / 'params_overrides.yaml'
     write_params_file(ov_path, overrides)
     lease = resolve_domain(args.domain_id, os.environ)
     try:
-        return _run(args, layout, lease, out, base_path, overrides, eff, extra, steps, rate,
-                    bag)
+        return _run(args, layout, cpus, lease, out, base_path, overrides, eff, extra, steps,
+                    rate, bag)
     finally:
         lease.release()
 
 
-def _run(args: argparse.Namespace, layout: str, lease: DomainLease, out: Path,
+def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: DomainLease,
+         out: Path,
          base_path: Path, overrides: dict[str, dict[str, Any]],
          eff: dict[str, dict[str, Any]], extra: list[tuple[str, list[str]]], steps: int,
          rate: float, bag: Path | None) -> int:
-    """The run itself in ``layout`` (:func:`run_layout`), on the domain of ``lease`` (see
-    :func:`run_command`); the time series comes from ``bag`` when the run is recorded,
-    else from the monitor."""
+    """The run itself in ``layout`` (:func:`run_layout`) on the CPUs of ``cpus``
+    (:func:`run_cpu_plan`), on the domain of ``lease`` (see :func:`run_command`); the
+    time series comes from ``bag`` when the run is recorded, else from the monitor."""
     import numpy as np
     import rclpy
     from rclpy.context import Context
@@ -418,7 +454,12 @@ def _run(args: argparse.Namespace, layout: str, lease: DomainLease, out: Path,
     from mre_control.bag import RECORDER, in_process_args
     from mre_control.cli import write_run
     from mre_control.core.metrics import run_metrics
-    from mre_control.nodes.common import RT_PRIORITY_ENV, apply_rt_priority, make_executor
+    from mre_control.nodes.common import (
+        RT_PRIORITY_ENV,
+        apply_cpu_affinity,
+        apply_rt_priority,
+        make_executor,
+    )
     from mre_control.nodes.run_monitor import RunMonitorNode
     from mre_control.progress import progress_printer
     from mre_control.simulation import COLUMNS, SimResult, metrics_table
@@ -429,7 +470,9 @@ def _run(args: argparse.Namespace, layout: str, lease: DomainLease, out: Path,
     env = _env(out, lease.domain_id)
     if args.rt_priority is not None:
         env[RT_PRIORITY_ENV] = str(args.rt_priority)
+    env[CPUS_ENV] = cpus.spec() if cpus is not None else 'none'
     apply_rt_priority(env, control_path=False, background=True)   # the monitor: off the loop
+    apply_cpu_affinity(env, control_path=False)
     logs = out / 'logs'
     logs.mkdir(exist_ok=True)
     ros_args = ['--ros-args', '--params-file', str(base_path), '--params-file', str(ov_path)]
@@ -442,6 +485,8 @@ def _run(args: argparse.Namespace, layout: str, lease: DomainLease, out: Path,
     print(f'mre run: ROS_DOMAIN_ID={domain} ({lease.source}), discovery '
           f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}; from another shell: '
           f'ROS_DOMAIN_ID={domain} ros2 param list', file=sys.stderr)
+    print(f'mre run: {cpus.describe() if cpus is not None else "CPUs not pinned"} '
+          f'({CPUS_ENV}={env[CPUS_ENV]})', file=sys.stderr)
     if lease.shared:
         print(f'mre run: warning: another mre run uses domain {domain} too: the two runs '
               'will see each other\'s topics', file=sys.stderr)
@@ -606,6 +651,9 @@ def _run(args: argparse.Namespace, layout: str, lease: DomainLease, out: Path,
         'executor': os.environ.get('MRE_EXECUTOR', 'events'),
         'domain_id': domain, 'domain_source': lease.source,
         'discovery_range': env['ROS_AUTOMATIC_DISCOVERY_RANGE'],
+        'cpus': {'plan': env[CPUS_ENV],
+                 'loop': sorted(cpus.loop) if cpus is not None else [],
+                 'side': sorted(cpus.side) if cpus is not None else []},
         'end': stop['reason'], 'wall_time_s': wall, 'exit_codes': codes, 'died': died,
         'respawn': {'enabled': bool(args.respawn), 'delay_s': args.respawn_delay,
                     'max': args.respawn_max},

@@ -75,12 +75,18 @@ def test_the_default_bench_compares_rclpy_when_native_is_the_default(monkeypatch
 def test_matrix_covers_rates_layouts_executors_and_the_recorder():
     configs = bs.matrix()
     keys = [c.key for c in configs]
-    assert len(keys) == len(set(keys)) == 3 * 2 * 2 + 2 + 2 + 2
+    assert len(keys) == len(set(keys)) == 3 * 2 * 2 + 2 + 2 + 2 + 2
     rt = [c for c in configs if c.rt_priority]
     assert {(c.rate_hz, c.single_process, c.split, c.record) for c in rt} == {
         (1000.0, False, False, True), (1000.0, True, False, True), (1000.0, False, True, True)}
-    split = [c for c in configs if c.split]
+    split = [c for c in configs if c.split and not c.cpus]
     assert sorted(c.key for c in split) == ['1000 Hz split events', '1000 Hz split events rt50']
+    unpinned = [c for c in configs if c.cpus == 'none']      # against --cpus auto
+    assert sorted(c.key for c in unpinned) == ['1000 Hz multi-process events unpinned',
+                                               '1000 Hz split events unpinned']
+    assert unpinned[0].run_args('OUT', 5.0)[-2:] == ['--cpus', 'none']
+    assert '--cpus' not in bs.SuiteConfig().run_args('OUT', 5.0)
+    assert 'MRE_CPUS' not in bs.suite_env('events', {'MRE_CPUS': '0/1'})
     assert split[0].run_args('OUT', 5.0)[-2:] == ['--layout', 'split']
     assert bs.suite_env('events', {}, rt[0].rt_priority)['MRE_RT_PRIORITY'] == '50'
     assert bs.suite_env('events', {})['MRE_RT_PRIORITY'] == '0'

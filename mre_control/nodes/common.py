@@ -40,6 +40,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from mre_control.core.errors import ParameterError
+from mre_control.cpus import CPUS_ENV, format_cpu_list, parse_plan
 from mre_control.nodes.specs import DEFAULT_DEPTH, ParamSpec
 
 # --- topics ---------------------------------------------------------------------------
@@ -649,7 +650,7 @@ samples; at nice -10, 35-70 %: see docs/benchmarks.md.)"""
 
 def apply_rt_priority(environ: Mapping[str, str] = os.environ,
                       control_path: bool = True, background: bool = False) -> int:
-    """Put this process (and the threads it starts afterwards: call it before
+    """Put every thread of this process (and those it starts afterwards: call it before
     ``rclpy.init`` so the DDS threads inherit it) under SCHED_FIFO at the priority
     ``$MRE_RT_PRIORITY`` (``control_path``), or at nice :data:`SIDE_NICE` (otherwise);
     return the priority set (the nice value off the control path), 0 if none.
@@ -682,9 +683,10 @@ def apply_rt_priority(environ: Mapping[str, str] = os.environ,
         return 0
     try:
         if not control_path:
-            os.setpriority(os.PRIO_PROCESS, 0, SIDE_NICE)
+            _each_thread(lambda tid: os.setpriority(os.PRIO_PROCESS, tid, SIDE_NICE))
             return SIDE_NICE
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+        _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO,
+                                                       os.sched_param(prio)))
     except (OSError, AttributeError) as exc:
         what = 'SCHED_FIFO' if control_path else f'nice {SIDE_NICE}'
         print(f'warning: {RT_PRIORITY_ENV}={prio}: {what} refused ({exc}); running '
@@ -694,15 +696,53 @@ def apply_rt_priority(environ: Mapping[str, str] = os.environ,
 
 
 def _normal_scheduling(batch: bool) -> None:
-    """SCHED_BATCH (``batch``) or SCHED_OTHER for this process and the threads it starts
-    afterwards, whatever it inherited (``mre run`` itself is a background process, and
+    """SCHED_BATCH (``batch``) or SCHED_OTHER for every thread of this process and those
+    it starts afterwards, whatever it inherited (``mre run`` itself is a background process, and
     its children inherit its policy); where the platform has neither, nothing changes."""
     try:
         policy = os.SCHED_BATCH if batch else os.SCHED_OTHER
-        if os.sched_getscheduler(0) != policy:
-            os.sched_setscheduler(0, policy, os.sched_param(0))
+        _each_thread(lambda tid: os.sched_setscheduler(tid, policy, os.sched_param(0)))
     except (OSError, AttributeError):
         pass
+
+
+def _each_thread(call: Callable[[int], Any]) -> None:
+    """``call(tid)`` for every thread of this process: on Linux, policy, nice value and
+    affinity belong to a thread, and the threads already started (numpy's, at import)
+    would keep what the process inherited. A thread that ended meanwhile is skipped;
+    where /proc is missing, only the calling thread (tid 0)."""
+    try:
+        tids = [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        tids = [0]
+    for tid in tids:
+        try:
+            call(tid)
+        except ProcessLookupError:
+            pass
+
+
+def apply_cpu_affinity(environ: Mapping[str, str] = os.environ,
+                       control_path: bool = True) -> frozenset[int]:
+    """Pin every thread of this process (and those it starts afterwards: call it before
+    ``rclpy.init``) to the loop's or the side's CPUs of the plan in ``$MRE_CPUS``
+    (:mod:`mre_control.cpus`: ``LOOP/SIDE``, such as ``1/0``, or ``none``); return the
+    set pinned to, empty if none.
+
+    Raises ValueError for a malformed plan. A CPU this process may not use is a warning
+    on stderr, and the process stays where it was: a run must not fail because it could
+    not be pinned."""
+    plan = parse_plan(environ.get(CPUS_ENV, ''))
+    cpus = plan.cpus_for(control_path) if plan is not None else frozenset()
+    if not cpus:
+        return frozenset()
+    try:
+        _each_thread(lambda tid: os.sched_setaffinity(tid, cpus))
+    except (OSError, AttributeError) as exc:
+        print(f'warning: {CPUS_ENV}={environ[CPUS_ENV]}: CPU {format_cpu_list(cpus)} '
+              f'refused ({exc}); running unpinned', file=sys.stderr)
+        return frozenset()
+    return cpus
 
 
 def _exit_anyway(code: int) -> None:
@@ -736,9 +776,10 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
     A node that cannot start (an invalid parameter) exits with code 2 and the reason.
 
     ``control_path``: the process is on the loop's critical path and takes the
-    real-time priority of ``$MRE_RT_PRIORITY``; other processes take a lower one (see
-    :func:`apply_rt_priority`); ``background``: off the loop, under SCHED_BATCH without
-    real-time priority.
+    real-time priority of ``$MRE_RT_PRIORITY`` and the loop's CPUs of ``$MRE_CPUS``;
+    other processes take a lower priority and the side's CPUs (see
+    :func:`apply_rt_priority`, :func:`apply_cpu_affinity`); ``background``: off the
+    loop, under SCHED_BATCH without real-time priority.
 
     ``stop_hooks``: a node's ``on_shutdown()`` must still publish (the driver's fail-safe
     current). rclpy's handlers shut the context down before any Python code runs, so
@@ -754,6 +795,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
         pass
     try:
         apply_rt_priority(control_path=control_path, background=background)
+        apply_cpu_affinity(control_path=control_path)
     except ValueError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 2

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from pathlib import Path
 import signal
 import subprocess
@@ -14,6 +15,7 @@ import numpy as np
 import psutil
 import pytest
 
+from mre_control.cpus import auto_plan
 from mre_control.simulation import COLUMNS, config_from_settings, simulate
 from mre_control.suite import NODE_NAMES
 
@@ -35,6 +37,8 @@ def test_real_time_run_closes_the_loop(run_mre, tmp_path):
     doc, cols = _read(out)
     suite = doc['suite']
     assert suite['end'] == 'finished' and suite['died'] == []
+    plan = auto_plan(os.sched_getaffinity(0), 1000.0, 'nodes')     # --cpus auto
+    assert suite['cpus']['plan'] == (plan.spec() if plan else 'none'), suite['cpus']
     assert set(suite['exit_codes'].values()) == {0}
     # every node reported on /diagnostics
     assert set(suite['diagnostics']) >= {'plant_simulator', 'hysteresis_observer',
@@ -95,6 +99,21 @@ def test_lockstep_run_equals_simulate(run_mre, tmp_path, layout):
     assert doc['controller']['gains']['k_sliding'] == 20.0
 
 
+def _assert_pinned_as_planned(out):
+    """Every thread of the run's processes on the CPUs of ``--cpus auto``'s plan: the
+    loop's (plant, controller, driver) on one CPU, the observer and recorder on the rest."""
+    plan = auto_plan(os.sched_getaffinity(0), 1000.0, 'nodes')
+    if plan is None:
+        return                                          # one CPU: nothing is pinned
+    pids = json.loads((out / 'pids.json').read_text())
+    loop = {'plant_simulator', 'switching_controller', 'current_driver'}
+    assert set(pids) >= loop | {'hysteresis_observer'}, pids
+    for name, pid in pids.items():
+        want = plan.cpus_for(name in loop)
+        got = {os.sched_getaffinity(int(t)) == want for t in os.listdir(f'/proc/{pid}/task')}
+        assert got == {True}, (name, want)
+
+
 def _wait_for_parameter_services(client, name: str, timeout: float = 30.0):
     from rclpy.parameter_client import AsyncParameterClient
     pc = AsyncParameterClient(client.node, name)
@@ -108,6 +127,7 @@ def test_live_parameters_from_another_process_and_ctrl_c(start_mre, ros_client, 
     out = tmp_path / 'live'
     proc = start_mre('run', '--duration', '0', '--out', str(out), '--quiet')
     pc = _wait_for_parameter_services(ros_client, '/switching_controller')
+    _assert_pinned_as_planned(out)
 
     ok = ros_client.call(pc.set_parameters([Parameter('k_sliding', value=5.0)]))
     assert ok.results[0].successful

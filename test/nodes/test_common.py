@@ -150,14 +150,16 @@ def test_rt_priority_is_applied_or_refused_with_a_warning():
         assert (prio, fifo) == ('0', 'False') and 'SCHED_FIFO refused' in done.stderr
 
 
-def test_a_node_refuses_a_bad_rt_priority():
+@pytest.mark.parametrize('var, value, reason', [('MRE_RT_PRIORITY', 'high', 'MRE_RT_PRIORITY'),
+                                               ('MRE_CPUS', 'loop/side', 'CPU number')])
+def test_a_node_refuses_a_bad_scheduling_setting(var, value, reason):
     import os
     import subprocess
     import sys
     done = subprocess.run([sys.executable, '-m', 'mre_control.nodes.current_driver'],
                           capture_output=True, text=True, timeout=60,
-                          env={**os.environ, 'MRE_RT_PRIORITY': 'high'})
-    assert done.returncode == 2 and 'MRE_RT_PRIORITY' in done.stderr, done.stderr
+                          env={**os.environ, var: value})
+    assert done.returncode == 2 and reason in done.stderr, done.stderr
 
 
 def test_processes_off_the_control_path_take_a_higher_nice_priority():
@@ -189,6 +191,71 @@ def test_without_rt_priority_the_background_runs_batch_and_the_loop_normal():
                                   capture_output=True, text=True, timeout=60)
             assert done.returncode == 0, done.stderr
             assert int(done.stdout) == want, (start, role, done.stdout)
+
+
+_THREADS_AFTER = (
+    'import os, sys, threading, time; from mre_control.nodes import common; '
+    'stop = threading.Event(); early = threading.Thread(target=stop.wait); early.start(); '
+    '{apply}; '
+    'late = threading.Thread(target=stop.wait); late.start(); time.sleep(0.05); '
+    'print(sorted({{(frozenset(os.sched_getaffinity(int(t))), os.sched_getscheduler(int(t))) '
+    'for t in os.listdir("/proc/self/task")}}, key=str)); stop.set()')
+"""A process that has a thread before the call and one after, and prints the (CPU set,
+policy) pairs of all its threads: one pair if every thread was changed."""
+
+
+def _threads_after(apply: str, env: dict[str, str]) -> tuple[str, str]:
+    import os
+    import subprocess
+    import sys
+    done = subprocess.run([sys.executable, '-c', _THREADS_AFTER.format(apply=apply)],
+                          capture_output=True, text=True, timeout=60,
+                          env={k: v for k, v in {**os.environ, **env}.items() if v is not None})
+    assert done.returncode == 0, done.stderr
+    return done.stdout.strip(), done.stderr
+
+
+@pytest.mark.skipif(len(__import__('os').sched_getaffinity(0)) < 2, reason='needs 2 CPUs')
+def test_cpu_affinity_pins_every_thread_to_the_loop_or_the_side():
+    """MRE_CPUS: the loop's processes on the loop's CPUs, the others on the side's, every
+    thread (one started before the call included) and those started after."""
+    import os
+    a, b = sorted(os.sched_getaffinity(0))[:2]
+    for control_path, want in ((True, b), (False, a)):
+        out, _ = _threads_after(f'common.apply_cpu_affinity(control_path={control_path})',
+                                {'MRE_CPUS': f'{b}/{a}'})
+        assert out.count('frozenset') == 1 and f'frozenset({{{want}}})' in out, out
+
+
+def test_cpu_affinity_none_or_an_empty_side_leaves_the_process_where_it_was():
+    import os
+
+    from mre_control.nodes.common import apply_cpu_affinity
+    before = os.sched_getaffinity(0)
+    assert apply_cpu_affinity({}) == frozenset()
+    assert apply_cpu_affinity({'MRE_CPUS': 'none'}) == frozenset()
+    assert apply_cpu_affinity({'MRE_CPUS': '0'}, control_path=False) == frozenset()
+    assert os.sched_getaffinity(0) == before
+    for bad in ('auto', 'x/0', '/0'):
+        with pytest.raises(ValueError):
+            apply_cpu_affinity({'MRE_CPUS': bad})
+
+
+def test_a_cpu_that_cannot_be_used_is_a_warning_and_the_process_stays_unpinned():
+    out, err = _threads_after('print(sorted(common.apply_cpu_affinity()))',
+                              {'MRE_CPUS': '4095/0'})
+    assert out.startswith('[]') and 'refused' in err and 'MRE_CPUS=4095/0' in err, (out, err)
+
+
+def test_the_scheduling_policy_reaches_threads_started_before_the_call():
+    """numpy starts threads at import, before a node's main() runs: they must not keep
+    the policy inherited from ``mre run`` (SCHED_BATCH) on the loop."""
+    import os
+    out, _ = _threads_after('[os.sched_setscheduler(int(t), os.SCHED_BATCH, os.sched_param(0)) '
+                            'for t in os.listdir("/proc/self/task")]; '
+                            'common.apply_rt_priority(control_path=True)',
+                            {'MRE_RT_PRIORITY': None})
+    assert out.count('frozenset') == 1 and f', {os.SCHED_OTHER})' in out, out
 
 
 def test_loop_stats_window_quantiles_follow_the_samples():
