@@ -439,7 +439,7 @@ class BagRecorder(ControlPathNode):
         if any(totals.values()):
             level = DiagnosticStatus.WARN
             message = ', '.join(f'{k}={v}' for k, v in totals.items() if v)
-        self._diag_pub.publish(self._diag_message.fill(self, level, message, values))
+        self._diag_pub.publish(self._diag_message.cdr(self, level, message, values))
 
     # -- shutdown -----------------------------------------------------------------------
     def close(self) -> dict[str, Any]:

@@ -18,14 +18,17 @@ end = sensor sample stamp -> current applied in the plant:
 """
 from __future__ import annotations
 
+import bisect
+import itertools
 import math
 import os
+import struct
 import sys
 import threading
 import time
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -383,14 +386,17 @@ _QUANTILES = (0.5, 0.99, 0.999)
 def hist_quantiles(hist: Sequence[int], qs: Sequence[float] = _QUANTILES) -> list[float]:
     """Quantiles [ns] of the values counted in ``hist`` (:func:`_hist_bin`'s bins): the
     upper edge of the bin holding each, so within 1/_HIST_PER_DECADE of a decade above
-    the value (2.3 %); nan with nothing counted."""
-    import numpy as np
-    seen = np.cumsum(np.asarray(hist, dtype=np.int64))
-    total = int(seen[-1])
+    the value (2.3 %); nan with nothing counted.
+
+    Each is the first bin whose running count reaches ``max(q * total, 1)``. The running
+    counts of the list come from ``itertools.accumulate``: 20 µs for 700 bins, where
+    numpy took 37 µs, most of it converting the list (docs/benchmarks.md, session 9)."""
+    seen = list(itertools.accumulate(hist))
+    total = seen[-1] if seen else 0
     if total == 0:
         return [math.nan] * len(qs)
-    bins = np.searchsorted(seen, np.maximum(np.asarray(qs) * total, 1), side='left')
-    return [_HIST_LO_NS * 10.0 ** (int(i) / _HIST_PER_DECADE) if i else 0.0 for i in bins]
+    bins = (bisect.bisect_left(seen, max(q * total, 1)) for q in qs)
+    return [_HIST_LO_NS * 10.0 ** (i / _HIST_PER_DECADE) if i else 0.0 for i in bins]
 
 
 def _clamped(quantiles: list[float], top: float) -> list[float]:
@@ -481,28 +487,55 @@ class LoopStats:
 
 
 class StatusMessage:
-    """A DiagnosticArray of one DiagnosticStatus named ``name``, built once and updated
-    in place: while the keys stay the same, only the values' strings change (building
-    a new message of 15 key/values cost 80 µs, under the control path's lock)."""
+    """A DiagnosticArray of one DiagnosticStatus named ``name``, as the CDR bytes that
+    ``publish`` takes (:func:`diagnostic_array_cdr`). rclpy's conversion of the message
+    object took 54 µs of a node's 1 Hz /diagnostics with 30 key/values, and the loop's
+    three processes share one CPU (docs/benchmarks.md, session 9)."""
 
-    def __init__(self, name: str):
-        self.status = DiagnosticStatus(name=name, hardware_id='mre_control')
-        self.msg = DiagnosticArray(status=[self.status])
-        self._keys: list[str] = []
+    def __init__(self, name: str, hardware_id: str = 'mre_control'):
+        self.name, self.hardware_id = name, hardware_id
 
-    def fill(self, node: Node, level: bytes, message: str,
-             values: Mapping[str, str]) -> DiagnosticArray:
+    def cdr(self, node: Node, level: bytes, message: str, values: Mapping[str, str]
+            ) -> bytes:
         """The message with these level, message and values, stamped now."""
-        status = self.status
-        status.level, status.message = level, message
-        keys = list(values)
-        if keys != self._keys:
-            status.values = [KeyValue(key=k) for k in keys]
-            self._keys = keys
-        for kv, v in zip(status.values, values.values()):
-            kv.value = v
-        self.msg.header.stamp = node.get_clock().now().to_msg()
-        return self.msg
+        return diagnostic_array_cdr(node.get_clock().now().nanoseconds, self.name,
+                                    self.hardware_id, level, message, values)
+
+
+_CDR_LE = b'\x00\x01\x00\x00'
+"""Encapsulation header: plain CDR, little endian (what rmw_fastrtps writes)."""
+_TIME = struct.Struct('<iI')
+_U32 = struct.Struct('<I')
+_PAD = (b'', b'\x00', b'\x00\x00', b'\x00\x00\x00')
+_AFTER_STAMP = _U32.pack(1) + b'\x00' + b'\x00' * 3 + _U32.pack(1)
+"""header.frame_id (empty: length 1, a NUL), padding, status[] of one."""
+
+
+def diagnostic_array_cdr(stamp_ns: int, name: str, hardware_id: str, level: bytes,
+                         message: str, values: Mapping[str, str]) -> bytes:
+    """``diagnostic_msgs/DiagnosticArray`` of one status, serialized (CDR, little
+    endian): header (``stamp_ns`` [ns] since the epoch, empty frame), then ``level``
+    (one byte), ``name``, ``message``, ``hardware_id`` and ``values`` (key -> value),
+    as rmw_fastrtps and rosbags serialize it. ``pos`` counts from after the 4-byte
+    encapsulation header, where CDR's alignment starts."""
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    parts = [_CDR_LE, _TIME.pack(sec, nsec), _AFTER_STAMP, level]
+    pos = 8 + len(_AFTER_STAMP) + 1
+    texts = [name, message, hardware_id]
+    for key, value in values.items():
+        texts += (key, value)
+    for i, text in enumerate(texts):
+        if i == 3:                                    # values[]: its length first
+            pad = -pos & 3
+            parts.append(_PAD[pad] + _U32.pack(len(values)))
+            pos += pad + 4
+        raw = text.encode()
+        pad = -pos & 3
+        parts.append(_PAD[pad] + _U32.pack(len(raw) + 1) + raw + b'\x00')
+        pos += pad + 5 + len(raw)
+    if len(texts) == 3:                               # no values
+        parts.append(_PAD[-pos & 3] + _U32.pack(0))
+    return b''.join(parts)
 
 
 class Diagnostics:
@@ -537,7 +570,7 @@ class Diagnostics:
         self.last = values
         level, message = (self.level(values) if self.level is not None
                           else (DiagnosticStatus.OK, 'ok'))
-        self.pub.publish(self._message.fill(
+        self.pub.publish(self._message.cdr(
             self.node, level, message, {k: _fmt(v) for k, v in values.items()}))
 
 

@@ -336,7 +336,7 @@ class LiveBridgeNode(Node):
             values[f'{topic} decimated'] = str(st['decimated'])
         if self._pending:
             values['waiting_for'] = ','.join(self._pending)
-        self._diag_pub.publish(self._diag_message.fill(
+        self._diag_pub.publish(self._diag_message.cdr(
             self, DiagnosticStatus.OK, f'{len(self.listener.clients)} client(s)', values))
 
     # -- shutdown -----------------------------------------------------------------------

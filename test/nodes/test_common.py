@@ -3,6 +3,7 @@ and `mre run`'s translation of settings into parameter overrides."""
 from __future__ import annotations
 
 import argparse
+import math
 
 import numpy as np
 import pytest
@@ -285,11 +286,63 @@ def test_loop_stats_window_quantiles_follow_the_samples():
     assert w2['run_latency_max_ms'] == lat.max() / 1e6
 
 
-def test_status_message_updates_in_place_and_follows_new_keys():
+def test_hist_quantiles_are_the_first_bins_whose_running_count_reaches_each_quantile():
+    """Against numpy's cumsum + searchsorted (the formulation it replaced), on random,
+    sparse and one-bin histograms."""
+    from mre_control.nodes.common import _HIST_BINS, _HIST_LO_NS, _HIST_PER_DECADE, hist_quantiles
+    rng = np.random.default_rng(7)
+    qs = (0.5, 0.99, 0.999, 0.0, 1.0, 0.25)
+    hists = [rng.integers(0, 3, _HIST_BINS + 1) * (rng.random(_HIST_BINS + 1) < p)
+             for p in (1.0, 0.05, 0.01)]
+    one = np.zeros(_HIST_BINS + 1, dtype=np.int64)
+    one[123] = 7
+    for hist in [*hists, one]:
+        seen = np.cumsum(hist)
+        bins = np.searchsorted(seen, np.maximum(np.asarray(qs) * seen[-1], 1), side='left')
+        want = [_HIST_LO_NS * 10.0 ** (i / _HIST_PER_DECADE) if i else 0.0 for i in bins]
+        assert hist_quantiles([int(c) for c in hist], qs) == want
+    assert all(math.isnan(q) for q in hist_quantiles([0] * 10))
+
+
+def test_diagnostics_cdr_is_the_message_rosbags_and_rclpy_serialize():
+    """The hand-built CDR of /diagnostics: byte for byte what rosbags writes (exact, as
+    rmw_fastrtps), and rclpy reads it back, for strings of every length mod 4 (each
+    string's alignment depends on the ones before it), non-ASCII included."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+
+    from mre_control.bag.schemas import typestore
+    from mre_control.nodes.common import diagnostic_array_cdr
+    ts = typestore()
+    Time, Header = ts.types['builtin_interfaces/msg/Time'], ts.types['std_msgs/msg/Header']
+    Status = ts.types['diagnostic_msgs/msg/DiagnosticStatus']
+    KV = ts.types['diagnostic_msgs/msg/KeyValue']
+    Array = ts.types['diagnostic_msgs/msg/DiagnosticArray']
+    cases = [('/plant_simulator', 'ok', {}),
+             ('/n', 'missed_periods=9', {'a': '1', 'bb': '22', 'ccc': '333', 'dddd': ''}),
+             ('/µ', 'dropped=1, late=2', {f'k{i}': 'x' * i for i in range(9)})]
+    for stamp_ns, (name, message, values) in zip((0, 1_734_567_890_123_456_789, 999), cases):
+        got = diagnostic_array_cdr(stamp_ns, name, 'mre_control', b'\x01', message, values)
+        sec, nsec = divmod(stamp_ns, 1_000_000_000)
+        msg = Array(header=Header(stamp=Time(sec=sec, nanosec=nsec), frame_id=''),
+                    status=[Status(level=1, name=name, message=message,
+                                   hardware_id='mre_control',
+                                   values=[KV(key=k, value=v) for k, v in values.items()])])
+        assert got == bytes(ts.serialize_cdr(msg, 'diagnostic_msgs/msg/DiagnosticArray'))
+        back = deserialize_message(got, DiagnosticArray)
+        (status,) = back.status
+        assert (back.header.stamp.sec, back.header.stamp.nanosec) == (sec, nsec)
+        assert (status.level, status.name, status.message) == (b'\x01', name, message)
+        assert {kv.key: kv.value for kv in status.values} == values
+
+
+def test_status_message_stamps_now_and_names_its_node():
     pytest.importorskip('rclpy')
+    from diagnostic_msgs.msg import DiagnosticArray
     import rclpy
     from rclpy.context import Context
     from rclpy.node import Node
+    from rclpy.serialization import deserialize_message
 
     from mre_control.nodes.common import StatusMessage
     ctx = Context()
@@ -297,17 +350,15 @@ def test_status_message_updates_in_place_and_follows_new_keys():
     try:
         node = Node('status_message_test', context=ctx)
         m = StatusMessage('/n')
-        first = m.fill(node, b'\x00', 'ok', {'a': '1', 'b': '2'})
-        kvs = list(first.status[0].values)
-        again = m.fill(node, b'\x01', 'warn', {'a': '3', 'b': '4'})
-        assert again is first and list(again.status[0].values) == kvs   # reused
-        assert [(kv.key, kv.value) for kv in again.status[0].values] == [('a', '3'),
-                                                                          ('b', '4')]
-        assert again.status[0].level == b'\x01' and again.status[0].message == 'warn'
-        third = m.fill(node, b'\x00', 'ok', {'a': '5', 'c': '6', 'd': '7'})
-        assert [(kv.key, kv.value) for kv in third.status[0].values] == [
-            ('a', '5'), ('c', '6'), ('d', '7')]
-        assert third.status[0].name == '/n' and third.header.stamp.sec > 0
+        t0 = node.get_clock().now().nanoseconds
+        msg = deserialize_message(m.cdr(node, b'\x01', 'warn', {'a': '3', 'b': '4'}),
+                                  DiagnosticArray)
+        (status,) = msg.status
+        assert [(kv.key, kv.value) for kv in status.values] == [('a', '3'), ('b', '4')]
+        assert (status.level, status.message, status.name, status.hardware_id) == (
+            b'\x01', 'warn', '/n', 'mre_control')
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        assert t0 <= stamp <= node.get_clock().now().nanoseconds
         node.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)
