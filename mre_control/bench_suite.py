@@ -29,6 +29,7 @@ import tempfile
 import time
 from typing import Any, Callable, Iterable, Mapping, Sequence, TypeVar
 
+from mre_control.cpus import AUTO, resolve_plan
 from mre_control.domain import local_dds_env
 from mre_control.suite import SIDE_PROCESS, SINGLE_PROCESS_MODULE, SINGLE_PROCESS_NODES
 
@@ -510,16 +511,31 @@ class SampledRun:
     """:meth:`TreeSampler.by_name`."""
 
 
+def sampler_cpus(cfg: SuiteConfig) -> frozenset[int]:
+    """The CPUs the bench's own sampling runs on during a run of ``cfg``: the side's of
+    the run's CPU plan (:mod:`mre_control.cpus`), off the loop's CPU like every process
+    off the loop; empty (anywhere) where the run pins nothing."""
+    layout = 'single' if cfg.single_process else 'split' if cfg.split else 'nodes'
+    plan = resolve_plan(cfg.cpus or AUTO, os.sched_getaffinity(0), cfg.rate_hz, layout,
+                        cfg.rt_priority)
+    return plan.side if plan is not None else frozenset()
+
+
 def sampled_run(args: Sequence[str], env: Mapping[str, str], timeout: float,
                 period: float = SAMPLE_PERIOD,
-                on_sample: Callable[[], None] | None = None) -> SampledRun:
+                on_sample: Callable[[], None] | None = None,
+                cpus: frozenset[int] = frozenset()) -> SampledRun:
     """Run ``mre ARGS``, sampling its process tree every ``period`` s (or calling
     ``on_sample`` between samples, which then paces the loop); stopped after
-    ``timeout`` s."""
+    ``timeout`` s. ``cpus``: where this thread samples meanwhile (:func:`sampler_cpus`;
+    set after the run started, which keeps every CPU, and restored at the end)."""
     import threading
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.monotonic()
     proc = start_run(args, env)
+    home = os.sched_getaffinity(0)
+    if cpus:
+        os.sched_setaffinity(0, cpus)          # this thread, and the readers it starts
     sampler = TreeSampler(proc.pid)
     chunks: dict[str, list[str]] = {'stdout': [], 'stderr': []}
     # Drain the pipes on threads: a full pipe would block mre run.
@@ -543,6 +559,8 @@ def sampled_run(args: Sequence[str], env: Mapping[str, str], timeout: float,
         stop_run(proc)
         for r in readers:
             r.join(timeout=5.0)
+        if cpus:
+            os.sched_setaffinity(0, home)
     wall = time.monotonic() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return SampledRun(proc.returncode, timed_out, ''.join(chunks['stdout']),
@@ -596,7 +614,7 @@ def run_once(cfg: SuiteConfig, out: Path, duration: float,
     """One ``mre run`` of ``cfg`` into ``out``, sampled from outside; its record."""
     run = sampled_run(cfg.run_args(out, duration),
                       suite_env(cfg.executor, env, cfg.rt_priority, cfg.transport),
-                      duration + RUN_TIMEOUT_EXTRA)
+                      duration + RUN_TIMEOUT_EXTRA, cpus=sampler_cpus(cfg))
     return run_record(cfg, out, duration, run)
 
 
@@ -939,7 +957,7 @@ def run_soak(seconds: float = 600.0, interval: float = 5.0, rate_hz: float = GOA
     try:
         out = base / 'soak'
         run = sampled_run(cfg.run_args(out, seconds), env, seconds + RUN_TIMEOUT_EXTRA + 300.0,
-                          on_sample=between_samples)
+                          on_sample=between_samples, cpus=sampler_cpus(cfg))
         rec = run_record(cfg, out, seconds, run)
         window = tuple(rec['loop_window']) if rec.get('loop_window') else None
         figs = soak_figures(run.procs, listener.records, window)  # type: ignore[arg-type]

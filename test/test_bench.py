@@ -446,3 +446,36 @@ def test_tree_sampler_names_a_process_only_once_its_command_line_is_readable():
     sampler.sample()
     names = {r.name for r in sampler.records.values()}
     assert names == {bs.MONITOR, 'current_driver'}
+
+
+def test_the_sampler_runs_off_the_loops_cpu_and_comes_back(monkeypatch):
+    """The bench's own sampling runs on the side's CPUs of the run's plan (not on the
+    loop's), is pinned only after the run started (mre run must see every CPU to plan
+    its own), and is restored afterwards."""
+    import os
+    import subprocess
+    import sys
+    import time
+    monkeypatch.setattr(os, 'sched_getaffinity', lambda pid: {0, 1})
+    assert bs.sampler_cpus(bs.SuiteConfig()) == {0}
+    assert bs.sampler_cpus(bs.SuiteConfig(split=True)) == {0}
+    assert bs.sampler_cpus(bs.SuiteConfig(cpus='none')) == frozenset()
+    assert bs.sampler_cpus(bs.SuiteConfig(rt_priority=50)) == frozenset()
+    assert bs.sampler_cpus(bs.SuiteConfig(single_process=True)) == frozenset()
+    assert bs.sampler_cpus(bs.SuiteConfig(2000.0)) == frozenset()
+    monkeypatch.undo()
+    home = os.sched_getaffinity(0)
+    target = frozenset({min(home)})
+    started_with: list[set[int]] = []
+    during: list[set[int]] = []
+
+    def start(args, env):
+        started_with.append(os.sched_getaffinity(0))
+        return subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(0.5)'],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    monkeypatch.setattr(bs, 'start_run', start)
+    run = bs.sampled_run([], {}, 30.0, on_sample=lambda: (during.append(
+        os.sched_getaffinity(0)), time.sleep(0.05)), cpus=target)
+    assert run.returncode == 0
+    assert started_with == [home] and during and all(c == target for c in during)
+    assert os.sched_getaffinity(0) == home
