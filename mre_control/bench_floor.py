@@ -35,7 +35,7 @@ import resource
 import subprocess
 import sys
 import time
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -354,18 +354,47 @@ def floor_run(layout: str, rate_hz: float = 1000.0, duration: float = 5.0) -> di
     env = local_dds_env(dict(os.environ))
     cmd = [sys.executable, '-m', 'mre_control.bench_floor', '--rate', str(rate_hz),
            '--duration', str(duration), '--transport', transport]
-    timeout = str(duration + 30.0)
-    echoes = [subprocess.Popen(cmd + ['--role', r, '--timeout', timeout], env=env,
-                               stdout=subprocess.PIPE, text=True) for r in ROLES[:2]]
+    timeout = duration + 30.0
+    echoes = {r: subprocess.Popen(cmd + ['--role', r, '--timeout', str(timeout)], env=env,
+                                  stdout=subprocess.PIPE, text=True) for r in ROLES[:2]}
     try:
-        plant = subprocess.run(cmd + ['--role', 'plant', '--timeout', timeout], env=env,
-                               stdout=subprocess.PIPE, text=True, check=True)
-        others = [json.loads(p.communicate(timeout=30)[0] or '{}') for p in echoes]
+        plant = subprocess.run(cmd + ['--role', 'plant', '--timeout', str(timeout)],
+                               env=env, stdout=subprocess.PIPE, text=True, check=True)
+        # an echo ends by itself within its own timeout: wait a little longer than that
+        others, hung = collect_echoes(echoes, timeout + ECHO_GRACE_S)
     finally:
-        for p in echoes:
+        for p in echoes.values():
             if p.poll() is None:
                 p.kill()
-    return summarize(json.loads(plant.stdout), others, rate_hz)
+    out = summarize(json.loads(plant.stdout), others, rate_hz)
+    out['hung'] = hung
+    return out
+
+
+ECHO_GRACE_S = 10.0
+"""How much longer than an echo's own timeout a floor run waits for it [s]."""
+
+
+def collect_echoes(echoes: Mapping[str, subprocess.Popen], wait: float
+                   ) -> tuple[list[dict[str, Any]], list[str]]:
+    """The JSON results of the echo processes (role -> process), waiting at most ``wait``
+    s in all; an echo still running then is killed and named in the second list (once
+    seen: an rclpy echo that had run past its own timeout), so one stuck process costs
+    its CPU figure, not the bench."""
+    end = time.monotonic() + wait
+    others: list[dict[str, Any]] = []
+    hung: list[str] = []
+    for role, proc in echoes.items():
+        try:
+            text = proc.communicate(timeout=max(end - time.monotonic(), 0.0))[0]
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+            hung.append(role)
+            print(f'  floor: the {role} echo did not end; killed', flush=True)
+            continue
+        others.append(json.loads(text or '{}'))
+    return others, hung
 
 
 def _fast_single(rate_hz: float, duration: float) -> dict[str, Any]:

@@ -400,6 +400,26 @@ def test_floor_on_the_native_transports_closes_its_loop(ros_env, layout, module,
     assert s['published'] > 100
     assert s['unanswered_pct'] < 50.0 and 0.0 < s['p50_ms'] < 100.0
     assert set(s['cpu_pct']) == processes
+    assert s.get('hung', []) == []
+
+
+def test_a_floor_echo_that_does_not_end_is_killed_and_named_not_fatal():
+    """Once, an rclpy echo ran past its own timeout and the bench died of it: now the
+    wait is bounded, the stuck process is killed, and the run keeps the others."""
+    import subprocess
+    import sys
+    import time
+
+    from mre_control import bench_floor as bf
+    code = {'controller': 'print(\'{"roles": ["controller"], "cpu_pct": 12.5}\')',
+            'driver': 'import time; time.sleep(60)'}
+    procs = {r: subprocess.Popen([sys.executable, '-c', c], stdout=subprocess.PIPE, text=True)
+             for r, c in code.items()}
+    t0 = time.monotonic()
+    others, hung = bf.collect_echoes(procs, 3.0)
+    assert time.monotonic() - t0 < 10.0
+    assert others == [{'roles': ['controller'], 'cpu_pct': 12.5}] and hung == ['driver']
+    assert procs['driver'].poll() is not None                  # killed, reaped
 
 
 def test_floor_refuses_an_unknown_layout():
