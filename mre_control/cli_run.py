@@ -439,8 +439,7 @@ def run_command(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: DomainLease,
-         out: Path,
-         base_path: Path, overrides: dict[str, dict[str, Any]],
+         out: Path, base_path: Path, overrides: dict[str, dict[str, Any]],
          eff: dict[str, dict[str, Any]], extra: list[tuple[str, list[str]]], steps: int,
          rate: float, bag: Path | None) -> int:
     """The run itself in ``layout`` (:func:`run_layout`) on the CPUs of ``cpus``
