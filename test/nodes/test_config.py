@@ -63,6 +63,67 @@ def test_launch_file_starts_the_table_with_the_params_file():
                                              if isinstance(f, ast.FunctionDef)}
 
 
+def test_the_launch_cpu_plan_is_mre_runs_auto_for_the_params_files_rate(tmp_path):
+    from mre_control.suite import launch_cpu_plan
+    assert launch_cpu_plan(PARAMS, {}, allowed={0, 1}) == '1/0'        # 1000 Hz: pinned
+    assert launch_cpu_plan(PARAMS, {}, allowed={0}) == 'none'
+    assert launch_cpu_plan(PARAMS, {'MRE_RT_PRIORITY': '50'}, allowed={0, 1}) == 'none'
+    assert launch_cpu_plan(PARAMS, {'MRE_CPUS': '0/1'}, allowed={0, 1}) == '0/1'
+    assert launch_cpu_plan(PARAMS, {'MRE_CPUS': 'auto'}, allowed={0, 1}) == '1/0'
+    fast = tmp_path / 'fast.yaml'
+    fast.write_text('plant_simulator:\n  ros__parameters:\n    rate_hz: 2000.0\n')
+    assert launch_cpu_plan(fast, {}, allowed={0, 1}) == 'none'        # one CPU too few
+
+
+def test_the_launch_file_sets_the_cpu_plan_before_it_starts_the_nodes(monkeypatch):
+    """The launch file run against stand-ins of launch/launch_ros (not installable
+    here): its description sets MRE_CPUS from the params file, before the nodes."""
+    import types
+    made: list[tuple] = []
+
+    def kind(name):
+        def make(*args, **kwargs):
+            made.append((name, args, kwargs))
+            return (name, args, kwargs)
+        return make
+
+    class Config:
+        def __init__(self, name):
+            self.name = name
+
+        def perform(self, context):
+            return context[self.name]
+    stubs = {
+        'ament_index_python': types.ModuleType('ament_index_python'),
+        'ament_index_python.packages': types.SimpleNamespace(
+            get_package_share_directory=lambda pkg: str(REPO)),
+        'launch': types.SimpleNamespace(LaunchDescription=list),
+        'launch.actions': types.SimpleNamespace(
+            DeclareLaunchArgument=kind('arg'), OpaqueFunction=kind('opaque'),
+            SetEnvironmentVariable=kind('env')),
+        'launch.substitutions': types.SimpleNamespace(
+            EnvironmentVariable=kind('envvar'), LaunchConfiguration=Config),
+        'launch_ros': types.ModuleType('launch_ros'),
+        'launch_ros.actions': types.SimpleNamespace(Node=kind('node')),
+    }
+    for name, module in stubs.items():
+        monkeypatch.setitem(sys.modules, name, module)
+    monkeypatch.delenv('MRE_CPUS', raising=False)
+    monkeypatch.delenv('MRE_RT_PRIORITY', raising=False)
+    scope: dict = {}
+    exec(compile(LAUNCH.read_text(), str(LAUNCH), 'exec'), scope)
+    entities = scope['generate_launch_description']()
+    kinds = [e[0] for e in entities]
+    assert kinds.index('opaque') < kinds.index('node') and kinds.count('node') == len(NODES)
+    function = entities[kinds.index('opaque')][2]['function']
+    import os
+
+    from mre_control.cpus import auto_plan
+    plan = auto_plan(os.sched_getaffinity(0), 1000.0, 'nodes')
+    (env,) = function({'params_file': str(PARAMS)})
+    assert env == ('env', ('MRE_CPUS', plan.spec() if plan else 'none'), {})
+
+
 def _file_values(node: str) -> dict:
     doc = yaml.safe_load(PARAMS.read_text())
     return {**flatten(doc['/**']['ros__parameters']), **flatten(doc[node]['ros__parameters'])}
