@@ -29,7 +29,7 @@ import tempfile
 import time
 from typing import Any, Callable, Iterable, Mapping, Sequence, TypeVar
 
-from mre_control.cpus import AUTO, resolve_plan
+from mre_control.cpus import AUTO, each_thread, resolve_plan
 from mre_control.domain import local_dds_env
 from mre_control.suite import SIDE_PROCESS, SINGLE_PROCESS_MODULE, SINGLE_PROCESS_NODES
 
@@ -527,15 +527,16 @@ def sampled_run(args: Sequence[str], env: Mapping[str, str], timeout: float,
                 cpus: frozenset[int] = frozenset()) -> SampledRun:
     """Run ``mre ARGS``, sampling its process tree every ``period`` s (or calling
     ``on_sample`` between samples, which then paces the loop); stopped after
-    ``timeout`` s. ``cpus``: where this thread samples meanwhile (:func:`sampler_cpus`;
-    set after the run started, which keeps every CPU, and restored at the end)."""
+    ``timeout`` s. ``cpus``: where this process's threads run meanwhile
+    (:func:`sampler_cpus`; set after the run started, which keeps every CPU, and
+    restored at the end)."""
     import threading
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.monotonic()
     proc = start_run(args, env)
     home = os.sched_getaffinity(0)
-    if cpus:
-        os.sched_setaffinity(0, cpus)          # this thread, and the readers it starts
+    if cpus:         # every thread of the bench (a soak's listener has DDS threads)
+        each_thread(lambda tid: os.sched_setaffinity(tid, cpus))
     sampler = TreeSampler(proc.pid)
     chunks: dict[str, list[str]] = {'stdout': [], 'stderr': []}
     # Drain the pipes on threads: a full pipe would block mre run.
@@ -560,7 +561,7 @@ def sampled_run(args: Sequence[str], env: Mapping[str, str], timeout: float,
         for r in readers:
             r.join(timeout=5.0)
         if cpus:
-            os.sched_setaffinity(0, home)
+            each_thread(lambda tid: os.sched_setaffinity(tid, home))
     wall = time.monotonic() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return SampledRun(proc.returncode, timed_out, ''.join(chunks['stdout']),

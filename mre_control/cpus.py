@@ -25,7 +25,8 @@ Pure (no rclpy): the nodes apply a plan from ``$MRE_CPUS`` (``nodes.common``).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import AbstractSet, Iterable
+import os
+from typing import AbstractSet, Any, Callable, Iterable
 
 CPUS_ENV = 'MRE_CPUS'
 """The plan the suite's processes apply at start-up (``LOOP/SIDE`` or ``none``)."""
@@ -64,6 +65,22 @@ class CpuPlan:
         side = (f'the rest on {format_cpu_list(self.side)}' if self.side
                 else 'the rest unpinned')
         return f'loop on CPU {format_cpu_list(self.loop)}, {side}'
+
+
+def each_thread(call: Callable[[int], Any]) -> None:
+    """``call(tid)`` for every thread of this process: on Linux, policy, nice value and
+    affinity belong to a thread, and the threads already started (numpy's, at import;
+    a DDS participant's) would keep what they had. A thread that ended meanwhile is
+    skipped; where /proc is missing, only the calling thread (tid 0)."""
+    try:
+        tids = [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        tids = [0]
+    for tid in tids:
+        try:
+            call(tid)
+        except ProcessLookupError:
+            pass
 
 
 def parse_cpu_list(text: str) -> frozenset[int]:

@@ -469,9 +469,10 @@ def test_tree_sampler_names_a_process_only_once_its_command_line_is_readable():
 
 
 def test_the_sampler_runs_off_the_loops_cpu_and_comes_back(monkeypatch):
-    """The bench's own sampling runs on the side's CPUs of the run's plan (not on the
-    loop's), is pinned only after the run started (mre run must see every CPU to plan
-    its own), and is restored afterwards."""
+    """The bench's own threads run on the side's CPUs of the run's plan (not on the
+    loop's) while it samples, a thread started before included; they are pinned only
+    after the run started (mre run must see every CPU to plan its own), and restored
+    afterwards."""
     import os
     import subprocess
     import sys
@@ -494,8 +495,19 @@ def test_the_sampler_runs_off_the_loops_cpu_and_comes_back(monkeypatch):
         return subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(0.5)'],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     monkeypatch.setattr(bs, 'start_run', start)
-    run = bs.sampled_run([], {}, 30.0, on_sample=lambda: (during.append(
-        os.sched_getaffinity(0)), time.sleep(0.05)), cpus=target)
+    import threading
+    stop = threading.Event()
+    early = threading.Thread(target=stop.wait)   # started before: a soak's listener
+    early.start()
+    try:
+        run = bs.sampled_run([], {}, 30.0, on_sample=lambda: (during.append(
+            {frozenset(os.sched_getaffinity(0)),
+             frozenset(os.sched_getaffinity(early.native_id))}), time.sleep(0.05)),
+            cpus=target)
+        assert os.sched_getaffinity(early.native_id) == home
+    finally:
+        stop.set()
+        early.join()
     assert run.returncode == 0
-    assert started_with == [home] and during and all(c == target for c in during)
+    assert started_with == [home] and during and all(c == {target} for c in during)
     assert os.sched_getaffinity(0) == home

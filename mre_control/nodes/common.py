@@ -43,7 +43,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from mre_control.core.errors import ParameterError
-from mre_control.cpus import CPUS_ENV, format_cpu_list, parse_plan
+from mre_control.cpus import CPUS_ENV, each_thread, format_cpu_list, parse_plan
 from mre_control.nodes.specs import DEFAULT_DEPTH, ParamSpec
 
 # --- topics ---------------------------------------------------------------------------
@@ -716,9 +716,9 @@ def apply_rt_priority(environ: Mapping[str, str] = os.environ,
         return 0
     try:
         if not control_path:
-            _each_thread(lambda tid: os.setpriority(os.PRIO_PROCESS, tid, SIDE_NICE))
+            each_thread(lambda tid: os.setpriority(os.PRIO_PROCESS, tid, SIDE_NICE))
             return SIDE_NICE
-        _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO,
+        each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO,
                                                        os.sched_param(prio)))
     except (OSError, AttributeError) as exc:
         what = 'SCHED_FIFO' if control_path else f'nice {SIDE_NICE}'
@@ -734,25 +734,9 @@ def _normal_scheduling(batch: bool) -> None:
     its children inherit its policy); where the platform has neither, nothing changes."""
     try:
         policy = os.SCHED_BATCH if batch else os.SCHED_OTHER
-        _each_thread(lambda tid: os.sched_setscheduler(tid, policy, os.sched_param(0)))
+        each_thread(lambda tid: os.sched_setscheduler(tid, policy, os.sched_param(0)))
     except (OSError, AttributeError):
         pass
-
-
-def _each_thread(call: Callable[[int], Any]) -> None:
-    """``call(tid)`` for every thread of this process: on Linux, policy, nice value and
-    affinity belong to a thread, and the threads already started (numpy's, at import)
-    would keep what the process inherited. A thread that ended meanwhile is skipped;
-    where /proc is missing, only the calling thread (tid 0)."""
-    try:
-        tids = [int(t) for t in os.listdir('/proc/self/task')]
-    except OSError:
-        tids = [0]
-    for tid in tids:
-        try:
-            call(tid)
-        except ProcessLookupError:
-            pass
 
 
 def apply_cpu_affinity(environ: Mapping[str, str] = os.environ,
@@ -770,7 +754,7 @@ def apply_cpu_affinity(environ: Mapping[str, str] = os.environ,
     if not cpus:
         return frozenset()
     try:
-        _each_thread(lambda tid: os.sched_setaffinity(tid, cpus))
+        each_thread(lambda tid: os.sched_setaffinity(tid, cpus))
     except (OSError, AttributeError) as exc:
         print(f'warning: {CPUS_ENV}={environ[CPUS_ENV]}: CPU {format_cpu_list(cpus)} '
               f'refused ({exc}); running unpinned', file=sys.stderr)
