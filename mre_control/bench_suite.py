@@ -29,9 +29,14 @@ import tempfile
 import time
 from typing import Any, Callable, Iterable, Mapping, Sequence, TypeVar
 
-from mre_control.cpus import AUTO, each_thread, resolve_plan
+from mre_control.cpus import AUTO, CPUS_ENV, each_thread, resolve_plan
 from mre_control.domain import local_dds_env
-from mre_control.suite import SIDE_PROCESS, SINGLE_PROCESS_MODULE, SINGLE_PROCESS_NODES
+from mre_control.suite import (
+    LAYOUT_LABELS,
+    SIDE_PROCESS,
+    SINGLE_PROCESS_MODULE,
+    SINGLE_PROCESS_NODES,
+)
 
 RATES = (500.0, 1000.0, 2000.0)
 """Control rates of the matrix [Hz]."""
@@ -74,10 +79,14 @@ class SuiteConfig:
     where that pays, :mod:`mre_control.cpus`)."""
 
     @property
+    def layout(self) -> str:
+        """``mre run --layout`` of the run (a key of :data:`mre_control.suite.LAYOUTS`)."""
+        return 'single' if self.single_process else 'split' if self.split else 'nodes'
+
+    @property
     def key(self) -> str:
         """A readable, unique name: ``1000 Hz multi-process events``."""
-        layout = ('single-process' if self.single_process
-                  else 'split' if self.split else 'multi-process')
+        layout = LAYOUT_LABELS[self.layout]
         cpus = ' unpinned' if self.cpus == 'none' else f' cpus {self.cpus}' if self.cpus else ''
         return (f'{self.rate_hz:g} Hz {layout} {self.executor}'
                 f'{"" if self.record else " no-record"}'
@@ -96,8 +105,8 @@ class SuiteConfig:
                 '--out', str(out), '--quiet']
         if self.single_process:
             args.append('--single-process')
-        elif self.split:
-            args += ['--layout', 'split']
+        elif self.layout != 'nodes':
+            args += ['--layout', self.layout]
         if not self.record:
             args.append('--no-record')
         if self.cpus:
@@ -171,7 +180,7 @@ def suite_env(executor: str = 'events', base: Mapping[str, str] | None = None,
     localhost discovery, a private domain id (kept if already set)."""
     env = dict(os.environ if base is None else base)
     env['MRE_RT_PRIORITY'] = str(int(rt_priority))
-    env.pop('MRE_CPUS', None)              # mre run's default plan, unless a config names one
+    env.pop(CPUS_ENV, None)                # mre run's default plan, unless a config names one
     env.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 101))
     local_dds_env(env)
     env['MRE_EXECUTOR'] = executor
@@ -515,9 +524,8 @@ def sampler_cpus(cfg: SuiteConfig) -> frozenset[int]:
     """The CPUs the bench's own sampling runs on during a run of ``cfg``: the side's of
     the run's CPU plan (:mod:`mre_control.cpus`), off the loop's CPU like every process
     off the loop; empty (anywhere) where the run pins nothing."""
-    layout = 'single' if cfg.single_process else 'split' if cfg.split else 'nodes'
-    plan = resolve_plan(cfg.cpus or AUTO, os.sched_getaffinity(0), cfg.rate_hz, layout,
-                        cfg.rt_priority)
+    plan = resolve_plan(cfg.cpus or AUTO, os.sched_getaffinity(0), cfg.rate_hz,
+                        cfg.layout, cfg.rt_priority)
     return plan.side if plan is not None else frozenset()
 
 
@@ -791,7 +799,7 @@ def format_suite(summary: Mapping[str, Mapping[str, Any]],
         rows = [[g['config'], g['goal'], f'≤ {g["limit"]:g} {g["unit"]}',
                  fmt_stat(g['measured']), g['verdict']] for g in also]
         out.append('\nThe same goals for the other configurations measured (real-time '
-                   'priority, the split layout):\n')
+                   'priority, the split layout, --cpus none):\n')
         out.append(markdown_table(['configuration', 'goal', 'target', 'measured',
                                    'verdict'], rows))
     return '\n'.join(out)

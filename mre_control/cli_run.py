@@ -34,10 +34,19 @@ from typing import Any, Mapping, Sequence
 
 from mre_control.core.controller import STRATEGIES
 from mre_control.core.errors import ParameterError
-from mre_control.cpus import AUTO, AUTO_MAX_RATE_HZ, CPUS_ENV, CpuPlan, parse_plan, resolve_plan
+from mre_control.cpus import (
+    AUTO,
+    AUTO_MAX_RATE_HZ,
+    CPUS_ENV,
+    CpuPlan,
+    env_rt_priority,
+    parse_plan,
+    resolve_plan,
+)
 from mre_control.domain import DomainLease, local_dds_env, resolve_domain
 from mre_control.simulation import SCENARIOS
 from mre_control.suite import (
+    LAYOUT_LABELS,
     LAYOUTS,
     SIDE_PROCESS,
     SINGLE_PROCESS_MODULE,
@@ -121,9 +130,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_command)
 
 
-LAYOUT_LABELS = {'nodes': 'multi-process', 'split': 'split', 'single': 'single-process'}
-
-
 def run_layout(args: argparse.Namespace) -> str:
     """The run's :data:`~mre_control.suite.LAYOUTS` key: ``--layout``, or ``single``
     for ``--single-process``. ValueError if the two disagree."""
@@ -162,13 +168,9 @@ def run_cpu_plan(args: argparse.Namespace, layout: str, rate_hz: float,
                  environ: Mapping[str, str]) -> CpuPlan | None:
     """The run's CPU plan (:mod:`mre_control.cpus`): ``--cpus``, else ``$MRE_CPUS``,
     else ``auto``. ValueError for a malformed plan or a CPU this process may not use."""
-    from mre_control.nodes.common import RT_PRIORITY_ENV
-    text = args.cpus if getattr(args, 'cpus', None) else environ.get(CPUS_ENV, '') or AUTO
-    rt = args.rt_priority if args.rt_priority is not None else environ.get(RT_PRIORITY_ENV)
-    try:
-        rt_priority = int(rt or 0)
-    except ValueError:
-        rt_priority = 0           # (the nodes refuse it, with the reason)
+    text = args.cpus or environ.get(CPUS_ENV, '') or AUTO
+    rt_priority = (args.rt_priority if args.rt_priority is not None
+                   else env_rt_priority(environ))
     return resolve_plan(text, os.sched_getaffinity(0), rate_hz, layout, rt_priority)
 
 

@@ -26,10 +26,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import os
-from typing import AbstractSet, Any, Callable, Iterable
+from typing import AbstractSet, Any, Callable, Iterable, Mapping
 
 CPUS_ENV = 'MRE_CPUS'
 """The plan the suite's processes apply at start-up (``LOOP/SIDE`` or ``none``)."""
+RT_PRIORITY_ENV = 'MRE_RT_PRIORITY'
+"""Environment variable: SCHED_FIFO priority (1-99) for the processes on the control
+path (plant, controller, driver, the single-process suite). The suite's other processes
+(observer, recorder, bridge, the run monitor) stay under the normal scheduler at nice
+``nodes.common.SIDE_NICE``, so they still beat ordinary load but never preempt the loop.
+Unset or 0: normal scheduling for the loop, and SCHED_BATCH for those (see
+``nodes.common.apply_rt_priority``, which applies it and refuses a malformed value)."""
 AUTO, NONE = 'auto', 'none'
 AUTO_MAX_RATE_HZ = 1000.0
 """``auto`` pins the loop up to this control rate [Hz] (above, one CPU is too few)."""
@@ -81,6 +88,15 @@ def each_thread(call: Callable[[int], Any]) -> None:
             call(tid)
         except ProcessLookupError:
             pass
+
+
+def env_rt_priority(environ: Mapping[str, str]) -> int:
+    """``$RT_PRIORITY_ENV`` as ``auto`` reads it: 0 if unset or malformed (the nodes
+    refuse a malformed one, with the reason)."""
+    try:
+        return int(environ.get(RT_PRIORITY_ENV, '').strip() or 0)
+    except ValueError:
+        return 0
 
 
 def parse_cpu_list(text: str) -> frozenset[int]:

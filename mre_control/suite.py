@@ -87,6 +87,8 @@ process per node (the executables, as ``ros2 launch`` starts them); ``split``: t
 in one process, the controller side (observer, controller, driver) in another, as a
 vehicle and its controller would be: the loop crosses two processes instead of three
 (docs/benchmarks.md, session 8); ``single``: all in one (``--single-process``)."""
+LAYOUT_LABELS = {'nodes': 'multi-process', 'split': 'split', 'single': 'single-process'}
+"""How runs and benchmarks name each of :data:`LAYOUTS`."""
 SIDE_PROCESS = 'controller_side'
 """The name of ``split``'s controller-side process (pids.json, logs, --respawn)."""
 
@@ -312,17 +314,13 @@ def launch_cpu_plan(params_file: Path | str, environ: Mapping[str, str] = os.env
     plan of ``$MRE_CPUS`` if it names one, else ``mre run --cpus auto``'s for one process
     per node at the params file's ``rate_hz`` (and ``$MRE_RT_PRIORITY``), on ``allowed``
     (default: the CPUs this process may use); ``none`` where auto pins nothing."""
-    from mre_control.cpus import AUTO, CPUS_ENV, auto_plan
+    from mre_control.cpus import AUTO, CPUS_ENV, auto_plan, env_rt_priority
     given = environ.get(CPUS_ENV, '').strip()
     if given and given.lower() != AUTO:
         return given
     rate = float(effective_params([read_params_file(params_file)])[PLANT]['rate_hz'])
-    try:
-        rt = int(environ.get('MRE_RT_PRIORITY', '') or 0)
-    except ValueError:
-        rt = 0                                  # (the nodes refuse it, with the reason)
     cpus = set(os.sched_getaffinity(0) if allowed is None else allowed)
-    plan = auto_plan(cpus, rate, 'nodes', rt)
+    plan = auto_plan(cpus, rate, 'nodes', env_rt_priority(environ))
     return plan.spec() if plan is not None else 'none'
 
 

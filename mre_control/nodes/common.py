@@ -43,7 +43,13 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from mre_control.core.errors import ParameterError
-from mre_control.cpus import CPUS_ENV, each_thread, format_cpu_list, parse_plan
+from mre_control.cpus import (
+    CPUS_ENV,
+    RT_PRIORITY_ENV,
+    each_thread,
+    format_cpu_list,
+    parse_plan,
+)
 from mre_control.nodes.specs import DEFAULT_DEPTH, ParamSpec
 
 # --- topics ---------------------------------------------------------------------------
@@ -520,22 +526,22 @@ def diagnostic_array_cdr(stamp_ns: int, name: str, hardware_id: str, level: byte
     encapsulation header, where CDR's alignment starts."""
     sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
     parts = [_CDR_LE, _TIME.pack(sec, nsec), _AFTER_STAMP, level]
-    pos = 8 + len(_AFTER_STAMP) + 1
-    texts = [name, message, hardware_id]
-    for key, value in values.items():
-        texts += (key, value)
-    for i, text in enumerate(texts):
-        if i == 3:                                    # values[]: its length first
-            pad = -pos & 3
-            parts.append(_PAD[pad] + _U32.pack(len(values)))
-            pos += pad + 4
+    pos = _cdr_strings(parts, 8 + len(_AFTER_STAMP) + 1, (name, message, hardware_id))
+    pad = -pos & 3                                    # values[]: its length first
+    parts.append(_PAD[pad] + _U32.pack(len(values)))
+    _cdr_strings(parts, pos + pad + 4, [t for kv in values.items() for t in kv])
+    return b''.join(parts)
+
+
+def _cdr_strings(parts: list[bytes], pos: int, texts: Iterable[str]) -> int:
+    """Append each of ``texts`` as a CDR string (aligned length, UTF-8, NUL) at offset
+    ``pos``; return the offset after them."""
+    for text in texts:
         raw = text.encode()
         pad = -pos & 3
         parts.append(_PAD[pad] + _U32.pack(len(raw) + 1) + raw + b'\x00')
         pos += pad + 5 + len(raw)
-    if len(texts) == 3:                               # no values
-        parts.append(_PAD[-pos & 3] + _U32.pack(0))
-    return b''.join(parts)
+    return pos
 
 
 class Diagnostics:
@@ -668,13 +674,6 @@ def _stopping(wait: float = 1.0, signalled: threading.Event | None = None) -> bo
     return True
 
 
-RT_PRIORITY_ENV = 'MRE_RT_PRIORITY'
-"""Environment variable: SCHED_FIFO priority (1-99) for the processes on the control
-path (plant, controller, driver, the single-process suite). The suite's other processes
-(observer, recorder, bridge, the run monitor) stay under the normal scheduler at nice
-SIDE_NICE, so they still beat ordinary load but never preempt the loop. Unset or 0:
-normal scheduling for the loop, and SCHED_BATCH for those (see
-:func:`apply_rt_priority`)."""
 SIDE_NICE = -10
 """Nice value of the processes off the control path when MRE_RT_PRIORITY is set. (Under
 SCHED_FIFO at a lower priority, the run monitor received only 10-20 % of the state
