@@ -234,11 +234,14 @@ def check_controller_outage(bag: Path, kill_ns: int) -> None:
     assert np.all(spans <= bound), (spans, bound)
     print(f'{edges.size // 2} stretch(es) of late answers to the dead controller\'s '
           'commands')
-    # The fail-safe current is published again at every watchdog check, not just once
-    # (its stamp: the newest state sample the driver saw).
+    # The fail-safe current is published again at every watchdog check, not just once.
+    # Counted by when the recorder received it (wall clock, as the samples' stamps): its
+    # stamp is the newest state sample the driver saw, which stays the one before a
+    # stall of the plant however often the driver republishes meanwhile (a fresh-clone
+    # run: 853 republished by receive time during a 2.4 s outage, 173 by stamp).
     outage_s = (t_back - t_safe) / 1e9
-    republished = (effort == FAILSAFE_CURRENT) & (current.stamps_ns >= t_safe - DT_NS) & \
-        (current.stamps_ns < t_back)
+    republished = (effort == FAILSAFE_CURRENT) & (current.log_ns >= t_safe) & \
+        (current.log_ns < t_back)
     assert republished.sum() >= 0.5 * outage_s / (WATCHDOG_TIMEOUT / 2), republished.sum()
 
     # 2. The plant kept running: its samples go on through the outage as before it. A
