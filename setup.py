@@ -43,7 +43,7 @@ def ros_prefixes() -> list[str]:
 
 
 def native_extension(name: str) -> Extension:
-    """``mre_control.native._<name>`` from ``mre_control/native/<name>.c``."""
+    """``mre_control.native._<name>`` from ``mre_control/native/<name>.c``, on rcl."""
     prefixes = ros_prefixes()
     return Extension(
         f'mre_control.native._{name}', [f'mre_control/native/{name}.c'],
@@ -54,6 +54,14 @@ def native_extension(name: str) -> Extension:
         depends=['mre_control/native/ros_common.h'])
 
 
+# The offline closed loop in C (mre_control/native/loop.c): plain C and libm, no ROS.
+# -ffp-contract=off keeps every multiply and add separate, as in the Python reference,
+# so its columns equal the Python loop's to the bit.
+LOOP_EXTENSION = Extension(
+    'mre_control.native._loop', ['mre_control/native/loop.c'], libraries=['m'],
+    extra_compile_args=['-O2', '-std=c11', '-ffp-contract=off', '-fno-fast-math'])
+
+
 class OptionalBuildExt(build_ext):
     """Builds the native extensions if it can; warns and goes on if it cannot."""
 
@@ -61,7 +69,7 @@ class OptionalBuildExt(build_ext):
         if not ros_prefixes():
             self.warn('mre_control.native: no ROS headers (include/rcl/rcl/rcl.h) under '
                       'AMENT_PREFIX_PATH or the venv; the native control path is not built')
-            return
+            self.extensions = [e for e in self.extensions if e is LOOP_EXTENSION]
         try:
             super().run()
         except Exception as exc:  # no compiler, or a build error: the package still works
@@ -89,7 +97,7 @@ setup(
     # apt; in a plain venv requirements.txt pins their PyPI builds.
     install_requires=['numpy', 'pyyaml'],
     extras_require={'test': ['pytest', 'hypothesis']},
-    ext_modules=[native_extension(n) for n in ('fastpath', 'floor')],
+    ext_modules=[native_extension(n) for n in ('fastpath', 'floor')] + [LOOP_EXTENSION],
     cmdclass={'build_ext': OptionalBuildExt},
     zip_safe=False,
     maintainer='MRE Control Maintainers',

@@ -53,12 +53,14 @@ def repeat(fn: Callable[[], float], n: int) -> dict[str, float]:
             'n': n}
 
 
-def bench_single_run(duration: float = 10.0, strategy: str = 'proposed') -> float:
-    """Real-time factor of one scenario at 1 kHz on Python floats (one core)."""
+def bench_single_run(duration: float = 10.0, strategy: str = 'proposed',
+                     engine: str = 'python') -> float:
+    """Real-time factor of one bump run at 1 kHz (one core), road and metrics included;
+    ``engine`` as :func:`mre_control.simulation.simulate`'s."""
     from mre_control.simulation import config_from_settings, simulate
     cfg = config_from_settings('bump', strategy, duration)
     t0 = time.perf_counter()
-    simulate(cfg)
+    simulate(cfg, engine=engine)
     return duration / (time.perf_counter() - t0)
 
 
@@ -75,10 +77,13 @@ def bench_batch(runs: int = 2000, duration: float = 1.0, workers: int = 1) -> fl
 
 def offline(repeats: int = 5) -> dict[str, Any]:
     """All offline figures."""
+    from mre_control.simulation import native_available
     cores = os.cpu_count() or 1
+    engines = ('native', 'python') if native_available() else ('python',)
     return {
-        'single_run_rt_factor': {s: repeat(lambda s=s: bench_single_run(10.0, s), repeats)
-                                 for s in ('proposed', 'passive')},
+        'single_run_rt_factor': {
+            e: {s: repeat(lambda s=s, e=e: bench_single_run(10.0, s, e), repeats)
+                for s in ('proposed', 'passive')} for e in engines},
         'batch_steps_per_s': {f'{w}_process': repeat(lambda w=w: bench_batch(workers=w),
                                                      max(repeats // 2, 2))
                               for w in sorted({1, min(2, cores)})},
@@ -92,9 +97,10 @@ def _fmt(stat: dict[str, float], unit: str) -> str:
 
 def print_offline(result: dict[str, Any]) -> None:
     """The offline figures, one line each."""
-    for strategy, stat in result['single_run_rt_factor'].items():
-        print(f'offline single run, 10 s bump at 1 kHz, {strategy:9s}: '
-              f'{_fmt(stat, "x real time")}')
+    for engine, per_strategy in result['single_run_rt_factor'].items():
+        for strategy, stat in per_strategy.items():
+            print(f'offline single run, 10 s bump at 1 kHz, {engine:6s} {strategy:9s}: '
+                  f'{_fmt(stat, "x real time")}')
     for workers, stat in result['batch_steps_per_s'].items():
         print(f'offline batch, 2000 runs x 1000 steps, {workers}: '
               f'{_fmt(stat, "steps/s")}')

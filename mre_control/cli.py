@@ -15,10 +15,12 @@ from mre_control.core.errors import ParameterError
 from mre_control.progress import progress_printer
 from mre_control.simulation import (
     COLUMNS,
+    ENGINES,
     SCENARIOS,
     SimResult,
     config_from_settings,
     metrics_table,
+    resolve_engine,
     settings_from_params_file,
     simulate,
 )
@@ -36,7 +38,7 @@ def write_run(result: SimResult, out: Path) -> None:
     metrics = {k: (None if isinstance(v, float) and math.isnan(v) else v)
                for k, v in result.metrics.items()}
     doc = {'metrics': metrics, **result.config.as_dict(),
-           'strategy': result.config.controller.strategy,
+           'strategy': result.config.controller.strategy, 'engine': result.engine,
            'units': 'SI (m, s, kg, N, A)', 'columns': list(COLUMNS)}
     (out / 'run.json').write_text(json.dumps(doc, indent=2, sort_keys=False) + '\n')
 
@@ -47,10 +49,17 @@ def _simulate(args: argparse.Namespace) -> int:
     strategies = list(STRATEGIES) if args.compare else [args.strategy]
     results: dict[str, SimResult] = {}
     settings = (settings_from_params_file(args.params) if args.params else []) + args.set
+    from mre_control.native import NativeUnavailable
+    try:
+        engine = resolve_engine(args.engine)
+    except NativeUnavailable as exc:
+        print(f'mre: error: --engine native: {exc}', file=sys.stderr)
+        return 2
     for strategy in strategies:
         cfg = config_from_settings(args.scenario, strategy, args.duration, args.rate, settings)
-        label = f'simulate {args.scenario}/{strategy} ({cfg.duration:g} s)'
-        result = simulate(cfg, progress=progress_printer(label) if not args.quiet else None)
+        label = f'simulate {args.scenario}/{strategy} ({cfg.duration:g} s, {engine})'
+        result = simulate(cfg, progress=progress_printer(label) if not args.quiet else None,
+                          engine=engine)
         results[strategy] = result
         write_run(result, out / strategy if args.compare else out)
     print(metrics_table(results))
@@ -130,6 +139,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument('--compare', action='store_true',
                      help='run every strategy, print a table and write figures')
     sim.add_argument('--figures', action='store_true', help='write figures for one run too')
+    sim.add_argument('--engine', default='auto', choices=ENGINES,
+                     help='python: the reference loop; native: the same loop in C (same '
+                          'columns to the bit); auto (default): native where it is built')
     sim.add_argument('--quiet', action='store_true', help='no progress display')
     sim.add_argument('--out', default='out/simulate', help='output directory')
     sim.set_defaults(func=_simulate)

@@ -10,8 +10,10 @@ Order of one sample k (the contract the lockstep node test checks):
 4. the driver inverts the nominal model for the current I_k nearest to I_{k-1};
 5. the plant holds I_k over [t_k, t_k + dt] (RK4, ``substeps`` substeps).
 
-:func:`simulate` runs one scenario on Python floats; :func:`simulate_batch` runs many
-road realisations at once on numpy arrays (same kernels, see core.backend).
+:func:`simulate` runs one scenario on Python floats, or, with the ``native`` engine, the
+same loop compiled (``mre_control/native/loop.c``: the same operations in the same order,
+so the same columns to the bit); :func:`simulate_batch` runs many road realisations at
+once on numpy arrays (same kernels, see core.backend).
 """
 from __future__ import annotations
 
@@ -199,12 +201,32 @@ class SimResult:
     config: SimulationConfig
     columns: dict[str, np.ndarray]
     metrics: dict[str, float]
+    engine: str = 'python'
 
 
 def road_nodes(road: Road, steps: int, dt: float, substeps: int) -> np.ndarray:
     """Road displacement at every RK4 node of the run: ``steps * 2 * substeps + 1`` values."""
     t = np.arange(steps * 2 * substeps + 1) * (dt / (2 * substeps))
     return road.displacement(t)
+
+
+ENGINES = ('auto', 'native', 'python')
+"""``simulate``'s engines: ``python`` (the reference loop below), ``native`` (its C port),
+``auto`` (native where it is built, else python)."""
+
+
+def _initial_memory(cfg: SimulationConfig, runs: int | None):
+    """Plant state, controller memory, current [A], observer memory and Phi^ [N] before
+    the first sample (one run, or ``runs`` identical ones on arrays)."""
+    cp, op = cfg.controller, cfg.observer
+    zero = np.zeros(runs) if runs is not None else 0.0
+    state = tuple(zero for _ in REST)
+    ctrl = controller_init(cp, runs)
+    current = zero + (cp.passive_current if cp.strategy == 'passive' else 0.0)
+    obs = observer_init(op, zero, zero, zero)
+    phi_hat = (hysteretic_stiffness(current, cfg.nominal) * op.state0 if op.form == 'z'
+               else zero + op.state0)
+    return state, ctrl, current, obs, phi_hat
 
 
 def _closed_loop(cfg: SimulationConfig, zr_nodes, xp, progress: Callable | None):
@@ -214,13 +236,7 @@ def _closed_loop(cfg: SimulationConfig, zr_nodes, xp, progress: Callable | None)
     batch = xp is ARRAY
     runs = zr_nodes.shape[1] if batch else None
     zr_seq = zr_nodes if batch else zr_nodes.tolist()
-    zero = np.zeros(runs) if batch else 0.0
-    state = tuple(zero for _ in REST)
-    ctrl = controller_init(cp, runs)
-    current = zero + (cp.passive_current if cp.strategy == 'passive' else 0.0)
-    obs = observer_init(op, zero, zero, zero)
-    phi_hat = (hysteretic_stiffness(current, nominal) * op.state0 if op.form == 'z'
-               else zero + op.state0)
+    state, ctrl, current, obs, phi_hat = _initial_memory(cfg, runs)
     rows = []
     n = cfg.steps
     report_every = max(n // 100, 1)
@@ -249,6 +265,58 @@ def _closed_loop(cfg: SimulationConfig, zr_nodes, xp, progress: Callable | None)
     return rows
 
 
+def _native_loop(cfg: SimulationConfig, zr_nodes: np.ndarray,
+                 progress: Callable | None) -> dict[str, np.ndarray]:
+    """:func:`_closed_loop` of one run in C (``mre_control/native/loop.c``)."""
+    from mre_control.native import load
+    loop = load('loop')
+    if loop.COLUMNS != COLUMNS:
+        raise RuntimeError(f'mre_control.native._loop is stale: its columns are '
+                           f'{loop.COLUMNS}; rebuild it (pip install -e .)')
+    cp, op = cfg.controller, cfg.observer
+    state, ctrl, current, obs, phi_hat = _initial_memory(cfg, None)
+    memory = {**dict(zip(REST._fields, state)), 'current': current, 'phi_hat': phi_hat,
+              **ctrl._asdict(), **obs._asdict()}
+    floats = lambda obj, names: np.array([getattr(obj, n) for n in names])  # noqa: E731
+    options = (loop.STRATEGIES.index(cp.strategy), loop.AUX_MODES.index(cp.aux_mode),
+               loop.UPDATE_SIGNS.index(cp.update_signs), loop.OBSERVER_FORMS.index(op.form),
+               loop.CORRECTIONS.index(op.correction))
+    mem = np.array([memory[n] for n in loop.STATE_FIELDS] + list(ctrl.w))
+    n = cfg.steps
+    out = np.empty((n, len(COLUMNS)))
+    args = (floats(cfg.plant, loop.PLANT_FIELDS), floats(cfg.nominal, loop.PLANT_FIELDS),
+            floats(cp, loop.CONTROLLER_FIELDS), floats(op, loop.OBSERVER_FIELDS), options,
+            np.ascontiguousarray(cp.centres, dtype=float),
+            np.ascontiguousarray(zr_nodes, dtype=float), mem, out)
+    chunk = n if progress is None else max(n // 100, 1)
+    for k in range(0, n, chunk):
+        loop.run(*args, k, min(k + chunk, n), cfg.dt, cfg.substeps)
+        if progress is not None:
+            progress(k, n)
+    if progress is not None:
+        progress(n, n)
+    return {name: out[:, i] for i, name in enumerate(COLUMNS)}
+
+
+def native_available() -> bool:
+    """Whether the ``native`` engine is built here."""
+    from mre_control.native import available
+    return available('loop')
+
+
+def resolve_engine(engine: str) -> str:
+    """``native`` or ``python`` for one of :data:`ENGINES`; ``native`` when it is not
+    built raises NativeUnavailable (with how to build it)."""
+    if engine not in ENGINES:
+        raise ParameterError('engine', engine, f'one of {ENGINES}')
+    if engine == 'auto':
+        return 'native' if native_available() else 'python'
+    if engine == 'native':
+        from mre_control.native import load
+        load('loop')
+    return engine
+
+
 def _columns(rows, runs: int | None) -> dict[str, np.ndarray]:
     if runs is None:
         data = np.array(rows, dtype=float)
@@ -267,12 +335,19 @@ def _columns(rows, runs: int | None) -> dict[str, np.ndarray]:
 
 
 def simulate(cfg: SimulationConfig, progress: Callable[[int, int], None] | None = None,
-             road: Road | None = None) -> SimResult:
-    """Run one closed-loop scenario on Python floats; see the module doc for the order."""
+             road: Road | None = None, engine: str = 'auto') -> SimResult:
+    """Run one closed-loop scenario; see the module doc for the order of a sample.
+
+    ``engine`` is one of :data:`ENGINES`; the result's ``engine`` says which one ran.
+    """
+    engine = resolve_engine(engine)
     road = cfg.road() if road is None else road
     nodes = road_nodes(road, cfg.steps, cfg.dt, cfg.substeps)
-    columns = _columns(_closed_loop(cfg, nodes, SCALAR, progress), None)
-    return SimResult(cfg, columns, run_metrics(columns))
+    if engine == 'native':
+        columns = _native_loop(cfg, nodes, progress)
+    else:
+        columns = _columns(_closed_loop(cfg, nodes, SCALAR, progress), None)
+    return SimResult(cfg, columns, run_metrics(columns), engine)
 
 
 def simulate_batch(cfg: SimulationConfig, roads: Sequence[Road],

@@ -18,14 +18,19 @@ SOURCE_ENTRIES = ('package.xml', 'setup.py', 'setup.cfg', 'resource', 'mre_contr
 COPY_IGNORE = shutil.ignore_patterns('__pycache__', '*.pyc', '*.egg-info', '*.so')
 
 
-def _can_build_native() -> bool:
-    """A C compiler, rcl's headers in this venv and Python's: setup.py must then build
-    the native extensions (it only warns when it cannot, so this is where a broken build
-    shows)."""
+def _can_build_loop() -> bool:
+    """A C compiler and Python's headers: setup.py must then build ``_loop`` (it only
+    warns when it cannot, so this is where a broken build shows)."""
     import sysconfig
     return (shutil.which('cc') is not None
-            and (Path(sys.prefix) / 'include' / 'rcl' / 'rcl' / 'rcl.h').is_file()
             and (Path(sysconfig.get_paths()['include']) / 'Python.h').is_file())
+
+
+def _can_build_native() -> bool:
+    """That, and rcl's headers in this venv: setup.py must then build the extensions on
+    rcl too."""
+    return (_can_build_loop()
+            and (Path(sys.prefix) / 'include' / 'rcl' / 'rcl' / 'rcl.h').is_file())
 
 
 def _console_scripts() -> list:
@@ -58,6 +63,13 @@ def test_native_extensions_are_built_where_they_can_be():
     if not _can_build_native():
         pytest.skip('no C compiler or ROS headers here: the native path is optional')
     assert available('fastpath') and available('floor')
+
+
+def test_native_loop_is_built_where_it_can_be():
+    from mre_control.native import available
+    if not _can_build_loop():
+        pytest.skip('no C compiler here: the native offline loop is optional')
+    assert available('loop')
 
 
 def _find_colcon() -> str:
@@ -114,9 +126,10 @@ def test_colcon_build(tmp_path):
         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
     assert where.returncode == 0, where.stderr
     assert Path(where.stdout.strip()).is_relative_to(site), where.stdout  # not the repo
-    if _can_build_native():                 # built from source by colcon, not copied
-        for name in ('_fastpath', '_floor'):
-            assert list((site / PACKAGE / 'native').glob(f'{name}.*.so')), name
+    built = (('_fastpath', '_floor') if _can_build_native() else ()) + (
+        ('_loop',) if _can_build_loop() else ())
+    for name in built:                      # built from source by colcon, not copied
+        assert list((site / PACKAGE / 'native').glob(f'{name}.*.so')), name
 
     run = subprocess.run([str(exe), '--help'], cwd=tmp_path, env=env,
                          capture_output=True, text=True, timeout=60)

@@ -38,8 +38,11 @@ def rbf_features(s, centres, width: float, xp=SCALAR):
 
 def rbf_output(weights, features, xp=SCALAR):
     """``W^T Z(S)``: the network's output, per run."""
-    if xp is SCALAR:
-        return sum([w * z for w, z in zip(weights, features)])
+    if xp is SCALAR:   # left to right from 0.0 (not sum(): compensated from Python 3.12)
+        total = 0.0
+        for w, z in zip(weights, features):
+            total += w * z
+        return total
     return (weights * features).sum(axis=-1)
 
 
