@@ -64,14 +64,17 @@ def bench_single_run(duration: float = 10.0, strategy: str = 'proposed',
     return duration / (time.perf_counter() - t0)
 
 
-def bench_batch(runs: int = 2000, duration: float = 1.0, workers: int = 1) -> float:
-    """Closed-loop steps per second of ``runs`` bump runs vectorised (metrics only)."""
+def bench_batch(runs: int = 2000, duration: float = 1.0, workers: int = 1,
+                engine: str = 'python') -> float:
+    """Closed-loop steps per second of ``runs`` bump runs (metrics only): vectorised over
+    runs in ``workers`` processes (python), or one C loop per run on ``workers`` threads
+    (native)."""
     from mre_control.simulation import config_from_settings, simulate_batch
     from mre_sim.roads import Bump
     cfg = config_from_settings('bump', 'proposed', duration, settings=['road.start=0.05'])
     roads = [Bump(height=0.002 + 0.006 * i / runs, start=0.05) for i in range(runs)]
     t0 = time.perf_counter()
-    simulate_batch(cfg, roads, workers=workers, keep_columns=False)
+    simulate_batch(cfg, roads, workers=workers, keep_columns=False, engine=engine)
     return runs * cfg.steps / (time.perf_counter() - t0)
 
 
@@ -84,9 +87,10 @@ def offline(repeats: int = 5) -> dict[str, Any]:
         'single_run_rt_factor': {
             e: {s: repeat(lambda s=s, e=e: bench_single_run(10.0, s, e), repeats)
                 for s in ('proposed', 'passive')} for e in engines},
-        'batch_steps_per_s': {f'{w}_process': repeat(lambda w=w: bench_batch(workers=w),
-                                                     max(repeats // 2, 2))
-                              for w in sorted({1, min(2, cores)})},
+        'batch_steps_per_s': {
+            e: {f'{w}_{"thread" if e == "native" else "process"}':
+                repeat(lambda w=w, e=e: bench_batch(workers=w, engine=e), max(repeats // 2, 2))
+                for w in sorted({1, min(2, cores)})} for e in engines},
     }
 
 
@@ -101,9 +105,10 @@ def print_offline(result: dict[str, Any]) -> None:
         for strategy, stat in per_strategy.items():
             print(f'offline single run, 10 s bump at 1 kHz, {engine:6s} {strategy:9s}: '
                   f'{_fmt(stat, "x real time")}')
-    for workers, stat in result['batch_steps_per_s'].items():
-        print(f'offline batch, 2000 runs x 1000 steps, {workers}: '
-              f'{_fmt(stat, "steps/s")}')
+    for engine, per_workers in result['batch_steps_per_s'].items():
+        for workers, stat in per_workers.items():
+            print(f'offline batch, 2000 runs x 1000 steps, {engine:6s} {workers}: '
+                  f'{_fmt(stat, "steps/s")}')
 
 
 def _header(machine: dict[str, Any]) -> str:

@@ -265,37 +265,48 @@ def _closed_loop(cfg: SimulationConfig, zr_nodes, xp, progress: Callable | None)
     return rows
 
 
-def _native_loop(cfg: SimulationConfig, zr_nodes: np.ndarray,
-                 progress: Callable | None) -> dict[str, np.ndarray]:
-    """:func:`_closed_loop` of one run in C (``mre_control/native/loop.c``)."""
-    from mre_control.native import load
-    loop = load('loop')
-    if loop.COLUMNS != COLUMNS:
-        raise RuntimeError(f'mre_control.native._loop is stale: its columns are '
-                           f'{loop.COLUMNS}; rebuild it (pip install -e .)')
-    cp, op = cfg.controller, cfg.observer
-    state, ctrl, current, obs, phi_hat = _initial_memory(cfg, None)
-    memory = {**dict(zip(REST._fields, state)), 'current': current, 'phi_hat': phi_hat,
-              **ctrl._asdict(), **obs._asdict()}
-    floats = lambda obj, names: np.array([getattr(obj, n) for n in names])  # noqa: E731
-    options = (loop.STRATEGIES.index(cp.strategy), loop.AUX_MODES.index(cp.aux_mode),
-               loop.UPDATE_SIGNS.index(cp.update_signs), loop.OBSERVER_FORMS.index(op.form),
-               loop.CORRECTIONS.index(op.correction))
-    mem = np.array([memory[n] for n in loop.STATE_FIELDS] + list(ctrl.w))
-    n = cfg.steps
-    out = np.empty((n, len(COLUMNS)))
-    args = (floats(cfg.plant, loop.PLANT_FIELDS), floats(cfg.nominal, loop.PLANT_FIELDS),
-            floats(cp, loop.CONTROLLER_FIELDS), floats(op, loop.OBSERVER_FIELDS), options,
-            np.ascontiguousarray(cp.centres, dtype=float),
-            np.ascontiguousarray(zr_nodes, dtype=float), mem, out)
-    chunk = n if progress is None else max(n // 100, 1)
-    for k in range(0, n, chunk):
-        loop.run(*args, k, min(k + chunk, n), cfg.dt, cfg.substeps)
+class NativeLoop:
+    """One configuration's closed loop in C (``mre_control/native/loop.c``), packed once
+    and run for any road: :func:`_closed_loop` of one run, to the bit."""
+
+    def __init__(self, cfg: SimulationConfig):
+        from mre_control.native import load
+        loop = load('loop')
+        if loop.COLUMNS != COLUMNS:
+            raise RuntimeError(f'mre_control.native._loop is stale: its columns are '
+                               f'{loop.COLUMNS}; rebuild it (pip install -e .)')
+        cp, op = cfg.controller, cfg.observer
+        state, ctrl, current, obs, phi_hat = _initial_memory(cfg, None)
+        memory = {**dict(zip(REST._fields, state)), 'current': current, 'phi_hat': phi_hat,
+                  **ctrl._asdict(), **obs._asdict()}
+        floats = lambda obj, names: np.array([getattr(obj, n) for n in names])  # noqa: E731
+        options = (loop.STRATEGIES.index(cp.strategy), loop.AUX_MODES.index(cp.aux_mode),
+                   loop.UPDATE_SIGNS.index(cp.update_signs),
+                   loop.OBSERVER_FORMS.index(op.form), loop.CORRECTIONS.index(op.correction))
+        self.cfg = cfg
+        self._run = loop.run
+        self._params = (floats(cfg.plant, loop.PLANT_FIELDS),
+                        floats(cfg.nominal, loop.PLANT_FIELDS),
+                        floats(cp, loop.CONTROLLER_FIELDS), floats(op, loop.OBSERVER_FIELDS),
+                        options, np.ascontiguousarray(cp.centres, dtype=float))
+        self._memory = np.array([memory[n] for n in loop.STATE_FIELDS] + list(ctrl.w))
+
+    def run(self, zr_nodes: np.ndarray, out: np.ndarray | None = None,
+            progress: Callable | None = None) -> np.ndarray:
+        """The run's ``(steps, len(COLUMNS))`` samples over the road at the RK4 nodes [m]
+        (:func:`road_nodes`), written into ``out`` if given (C-contiguous float64)."""
+        n, cfg = self.cfg.steps, self.cfg
+        out = np.empty((n, len(COLUMNS))) if out is None else out
+        args = (*self._params, np.ascontiguousarray(zr_nodes, dtype=float),
+                self._memory.copy(), out)
+        chunk = n if progress is None else max(n // 100, 1)
+        for k in range(0, n, chunk):
+            self._run(*args, k, min(k + chunk, n), cfg.dt, cfg.substeps)
+            if progress is not None:
+                progress(k, n)
         if progress is not None:
-            progress(k, n)
-    if progress is not None:
-        progress(n, n)
-    return {name: out[:, i] for i, name in enumerate(COLUMNS)}
+            progress(n, n)
+        return out
 
 
 def native_available() -> bool:
@@ -344,20 +355,57 @@ def simulate(cfg: SimulationConfig, progress: Callable[[int, int], None] | None 
     road = cfg.road() if road is None else road
     nodes = road_nodes(road, cfg.steps, cfg.dt, cfg.substeps)
     if engine == 'native':
-        columns = _native_loop(cfg, nodes, progress)
+        out = NativeLoop(cfg).run(nodes, progress=progress)
+        columns = {name: out[:, i] for i, name in enumerate(COLUMNS)}
     else:
         columns = _columns(_closed_loop(cfg, nodes, SCALAR, progress), None)
     return SimResult(cfg, columns, run_metrics(columns), engine)
 
 
+BATCH_CHUNK = 64
+"""Runs of a native batch whose columns are held at once (metrics vectorised over them)."""
+
+
+def _native_batch(cfg: SimulationConfig, roads: Sequence[Road],
+                  progress: Callable[[int, int], None] | None, workers: int,
+                  keep_columns: bool) -> list[SimResult]:
+    """:func:`simulate_batch` on the C loop: each run alone (same columns as
+    :func:`simulate`), ``workers`` threads at once (the loop releases the GIL), metrics
+    vectorised over chunks of :data:`BATCH_CHUNK` runs."""
+    from concurrent.futures import ThreadPoolExecutor
+    loop = NativeLoop(cfg)
+    results: list[SimResult] = []
+    with ThreadPoolExecutor(max(workers, 1)) as pool:
+        for start in range(0, len(roads), BATCH_CHUNK):
+            chunk = roads[start:start + BATCH_CHUNK]
+            block = np.empty((len(chunk), cfg.steps, len(COLUMNS)))
+            list(pool.map(lambda j: loop.run(road_nodes(chunk[j], cfg.steps, cfg.dt,
+                                                        cfg.substeps), block[j]),
+                          range(len(chunk))))
+            metrics = run_metrics({name: block[:, :, i].T for i, name in enumerate(COLUMNS)})
+            results += [SimResult(cfg, {name: block[j, :, i] for i, name in enumerate(COLUMNS)}
+                                  if keep_columns else {},
+                                  {k: float(v[j]) for k, v in metrics.items()}, 'native')
+                        for j in range(len(chunk))]
+            if progress is not None:
+                progress(len(results), len(roads))
+    return results
+
+
 def simulate_batch(cfg: SimulationConfig, roads: Sequence[Road],
                    progress: Callable[[int, int], None] | None = None,
-                   workers: int = 1, keep_columns: bool = True) -> list[SimResult]:
-    """Run the same config over many roads at once, vectorised over runs (numpy).
+                   workers: int = 1, keep_columns: bool = True,
+                   engine: str = 'auto') -> list[SimResult]:
+    """Run the same config over many roads.
 
-    ``workers > 1`` splits the runs over that many processes (fork), each vectorised.
+    ``engine='python'`` vectorises the runs over numpy arrays; ``workers > 1`` splits
+    them over that many processes (fork), each vectorised; ``progress`` counts samples.
+    ``engine='native'`` runs each through the C loop, ``workers`` threads at once;
+    ``progress`` counts runs. ``auto`` (default): native where built.
     ``keep_columns=False`` returns the metrics only (batch studies; far less to copy).
     """
+    if resolve_engine(engine) == 'native':
+        return _native_batch(cfg, roads, progress, workers, keep_columns)
     if workers > 1 and len(roads) >= 2 * workers:
         import multiprocessing as mp
         chunks = [list(roads[i::workers]) for i in range(workers)]
@@ -372,7 +420,7 @@ def simulate_batch(cfg: SimulationConfig, roads: Sequence[Road],
     columns = _columns(_closed_loop(cfg, nodes, ARRAY, progress), len(roads))
     metrics = run_metrics(columns)
     return [SimResult(cfg, {name: columns[name][:, j] for name in COLUMNS} if keep_columns
-                      else {}, {k: float(v[j]) for k, v in metrics.items()})
+                      else {}, {k: float(v[j]) for k, v in metrics.items()}, 'python')
             for j in range(len(roads))]
 
 

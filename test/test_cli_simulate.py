@@ -56,3 +56,34 @@ def test_bad_setting_is_a_clear_error(tmp_path, capsys):
                '--out', str(tmp_path)])
     assert rc == 2
     assert 'k_sliding' in capsys.readouterr().err
+
+
+def test_engines_write_the_same_files_and_say_which_ran(tmp_path):
+    from mre_control.native import available
+    if not available('loop'):
+        pytest.skip('the native loop is not built here (test_packaging says if it should be)')
+    args = ['simulate', '--scenario', 'random', '--duration', '0.3', '--quiet', '--out']
+    assert main([*args, str(tmp_path / 'py'), '--engine', 'python']) == 0
+    assert main([*args, str(tmp_path / 'c'), '--engine', 'native']) == 0
+    assert main([*args, str(tmp_path / 'auto')]) == 0
+    csvs = {k: (tmp_path / k / 'timeseries.csv').read_bytes() for k in ('py', 'c', 'auto')}
+    assert csvs['py'] == csvs['c'] == csvs['auto']
+    docs = {k: json.loads((tmp_path / k / 'run.json').read_text()) for k in csvs}
+    assert [docs[k]['engine'] for k in ('py', 'c', 'auto')] == ['python', 'native', 'native']
+    assert docs['py']['metrics'] == docs['c']['metrics']
+
+
+def test_native_engine_not_built_is_a_clear_error(tmp_path, capsys, monkeypatch):
+    import mre_control.native as native
+
+    def missing(name):
+        raise native.NativeUnavailable(f'mre_control.native._{name} is not built (test)')
+    monkeypatch.setattr(native, 'load', missing)
+    rc = main(['simulate', '--engine', 'native', '--duration', '0.1', '--quiet',
+               '--out', str(tmp_path / 'x')])
+    assert rc == 2
+    assert 'not built' in capsys.readouterr().err
+    assert not (tmp_path / 'x').exists()
+    assert main(['simulate', '--duration', '0.1', '--quiet', '--out',   # auto falls back
+                 str(tmp_path / 'y')]) == 0
+    assert json.loads((tmp_path / 'y' / 'run.json').read_text())['engine'] == 'python'

@@ -203,3 +203,27 @@ def test_engine_resolution(monkeypatch):
     assert resolve_engine('auto') == 'python'
     cfg = config_from_settings('bump', 'proposed', 0.05)
     assert simulate(cfg).engine == 'python'
+
+
+def test_native_batch_equals_native_runs(loop):
+    """A native batch on two threads gives each road the columns of its own run, in the
+    order of the roads, and the same metrics (vectorised, so to round-off)."""
+    from mre_control.simulation import simulate_batch
+    from mre_sim.roads import Bump
+    cfg = config_from_settings('bump', 'proposed', 0.3, settings=['road.start=0.05'])
+    roads = [Bump(start=0.05, height=0.002 + 0.001 * i) for i in range(70)]  # > a chunk
+    seen: list[tuple[int, int]] = []
+    batch = simulate_batch(cfg, roads, workers=2, engine='native',
+                           progress=lambda k, n: seen.append((k, n)))
+    assert [r.engine for r in batch] == ['native'] * len(roads)
+    assert seen[-1] == (len(roads), len(roads))
+    for j in (0, 33, 69):
+        one = simulate(cfg, road=roads[j], engine='native')
+        for name in COLUMNS:
+            np.testing.assert_array_equal(batch[j].columns[name], one.columns[name])
+        for key, value in one.metrics.items():
+            np.testing.assert_allclose(batch[j].metrics[key], value, rtol=1e-12, atol=0)
+    slim = simulate_batch(cfg, roads[:3], keep_columns=False, engine='native')
+    assert all(r.columns == {} for r in slim)
+    np.testing.assert_array_equal([list(r.metrics.values()) for r in slim],   # NaN == NaN
+                                  [list(r.metrics.values()) for r in batch[:3]])

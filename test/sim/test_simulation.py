@@ -33,8 +33,8 @@ def _runs(strategy: str):
             settings.append('passive_current=2.5')   # a non-trivial constant current
         cfg = config_from_settings('bump', strategy, 0.5, settings=settings)
         roads = [Bump(start=START, height=h) for h in HEIGHTS]
-        single = [simulate(cfg, road=r) for r in roads]
-        batch = simulate_batch(cfg, roads)
+        single = [simulate(cfg, road=r, engine='python') for r in roads]
+        batch = simulate_batch(cfg, roads, engine='python')   # vectorised over runs
         _CACHE[strategy] = (cfg, single, batch)
     return _CACHE[strategy]
 
