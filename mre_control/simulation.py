@@ -32,7 +32,7 @@ from mre_control.core.metrics import run_metrics
 from mre_control.core.observer import ObserverParams, observer_init, observer_step
 from mre_control.core.params import PlantParams, parameter_set
 from mre_sim.quarter_car import REST, rk4_step, sprung_acceleration
-from mre_sim.roads import ISO_CLASSES, Road, make_road
+from mre_sim.roads import ISO_CLASSES, Road, displacement_on_grid, make_road
 
 COLUMNS = (
     't', 'zr', 'xs', 'vs', 'xu', 'vu', 'acc_s', 'z', 'phi', 'phi_hat', 'force_cmd',
@@ -206,8 +206,7 @@ class SimResult:
 
 def road_nodes(road: Road, steps: int, dt: float, substeps: int) -> np.ndarray:
     """Road displacement at every RK4 node of the run: ``steps * 2 * substeps + 1`` values."""
-    t = np.arange(steps * 2 * substeps + 1) * (dt / (2 * substeps))
-    return road.displacement(t)
+    return displacement_on_grid(road, dt / (2 * substeps), 0, steps * 2 * substeps + 1)
 
 
 ENGINES = ('auto', 'native', 'python')

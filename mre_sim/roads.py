@@ -3,6 +3,10 @@
 Every road is a frozen, self-validating dataclass with vectorised
 ``displacement(t)`` [m] and ``velocity(t)`` [m/s] over time ``t`` [s]. The road
 velocity is exact (analytic), which the energy-balance test relies on.
+
+:func:`displacement_on_grid` evaluates a road at the uniform times ``i h``, which is how
+the simulations sample it (every RK4 node); a road may offer a faster method for that
+(``SumOfSines.on_grid``), which the simulations and the plant node then share.
 """
 from __future__ import annotations
 
@@ -184,6 +188,27 @@ class SumOfSines:
         ramp, dramp = self._ramp(t)
         return ramp * self._raw(t, True) + dramp * self._raw(t, False)
 
+    def on_grid(self, h: float, first: int, count: int) -> np.ndarray:
+        """Displacement [m] at ``t_i = i h`` for ``i = first .. first + count - 1``.
+
+        What :meth:`displacement` gives at those times (to about 1e-13 of the road's
+        amplitude; exact in exact arithmetic), with about ``2 sqrt(count)`` cosines per
+        harmonic instead of ``count``: the grid is cut into blocks of K samples, and
+        ``cos(w (T_b + tau_k) + phi) = cos(w T_b + phi) cos(w tau_k)
+        - sin(w T_b + phi) sin(w tau_k)`` turns the sum over harmonics into two matrix
+        products (einsum, not BLAS, so the result does not depend on threads).
+        """
+        a, f, ph = self._arrays
+        w = 2.0 * math.pi * f
+        block = max(1, math.isqrt(count))
+        blocks = -(-count // block)
+        inner = np.outer(np.arange(block) * h, w)                       # (K, H)
+        outer = np.outer((first + np.arange(blocks) * block) * h, w) + ph  # (B, H)
+        raw = (np.einsum('bh,kh->bk', np.cos(outer) * a, np.cos(inner))
+               - np.einsum('bh,kh->bk', np.sin(outer) * a, np.sin(inner)))
+        t = (first + np.arange(count)) * h
+        return self._ramp(t)[0] * raw.reshape(-1)[:count]
+
 
 def iso8608(road_class: str = 'C', speed: float = 20.0, seed: int = 0,
             n_min: float = 0.011, n_max: float = 2.83, harmonics: int = 200,
@@ -216,8 +241,8 @@ def paper_random(amplitude: float = 0.005, duration: float = 10.0, speed: float 
     require(amplitude > 0.0, 'amplitude', amplitude, '> 0 m')
     require(duration > 0.0, 'duration', duration, '> 0 s')
     base = iso8608(road_class, speed, seed, fade_in=fade_in)
-    t = np.linspace(0.0, duration, int(duration * 2000) + 1)
-    peak = float(np.max(np.abs(base.displacement(t))))
+    samples = int(duration * 2000)
+    peak = float(np.max(np.abs(base.on_grid(duration / samples, 0, samples + 1))))
     scale = amplitude / peak
     return SumOfSines(tuple(np.asarray(base.amplitudes) * scale), base.frequencies,
                       base.phases, fade_in)
@@ -235,6 +260,15 @@ class Flat:
 
 
 ROAD_KINDS = ('bump', 'random', 'iso', 'sine', 'chirp', 'flat')
+
+
+def displacement_on_grid(road: Road, h: float, first: int, count: int) -> np.ndarray:
+    """Road displacement [m] at ``t_i = i h`` [s] for ``i = first .. first + count - 1``:
+    the road's own ``on_grid`` where it has one, else ``displacement`` at those times."""
+    on_grid = getattr(road, 'on_grid', None)
+    if on_grid is not None:
+        return on_grid(h, first, count)
+    return road.displacement((first + np.arange(count)) * h)
 
 
 def make_road(kind: str, duration: float = 10.0, **options: Any) -> Road:

@@ -2,7 +2,8 @@
 computes them (no rclpy here).
 
 :func:`mre_control.simulation.road_nodes` evaluates the road at
-``t_i = i * (dt / (2 m))`` for ``i = 0 .. 2 m steps`` in one vectorised call. A node that
+``t_i = i * (dt / (2 m))`` for ``i = 0 .. 2 m steps`` in one call
+(``roads.displacement_on_grid``). A node that
 steps forever cannot do that up front, so :class:`RoadSampler` evaluates the same times
 in blocks; with a finite run the block is the whole run, which makes the values
 bit-identical to ``road_nodes`` (numpy's vectorised transcendental functions may round
@@ -12,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mre_sim.roads import Road
+from mre_sim.roads import Road, displacement_on_grid
 
 
 class RoadSampler:
@@ -43,11 +44,12 @@ class RoadSampler:
 
     def _load(self, k: int) -> None:
         start = (k // self.block) * self.block
-        i = np.arange(start * self.m2, (start + self.block) * self.m2 + 1)
-        t = i * self.h
-        self._values = self.road.displacement(t).tolist()
+        count = self.block * self.m2 + 1
+        self._values = displacement_on_grid(self.road, self.h, start * self.m2,
+                                            count).tolist()
         # The velocity only goes into the state message (zr_dot), not into the dynamics.
-        self._velocity = self.road.velocity(t[::self.m2]).tolist()
+        t = (start * self.m2 + np.arange(0, count, self.m2)) * self.h
+        self._velocity = self.road.velocity(t).tolist()
         self._start = start
 
     def nodes(self, k: int) -> list[float]:

@@ -85,8 +85,11 @@ def test_road_sampler_equals_offline_road_nodes(scenario, substeps, finite):
     m2 = 2 * substeps
     got = np.array([rs.nodes(k) for k in range(cfg.steps)])
     want = np.array([ref[m2 * k:m2 * k + m2 + 1] for k in range(cfg.steps)])
-    np.testing.assert_array_equal(got, want)
-    assert rs.displacement(7) == ref[7 * m2]
+    if finite:     # one block, the offline call: bit-identical
+        np.testing.assert_array_equal(got, want)
+        assert rs.displacement(7) == ref[7 * m2]
+    else:          # blocks of 700 steps: the same road to round-off (1e-14 m)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-14)
 
 
 def test_road_options_round_trip():

@@ -14,6 +14,7 @@ from mre_sim.roads import (
     Flat,
     Sine,
     SumOfSines,
+    displacement_on_grid,
     iso8608,
     iso_gd_n0,
     make_road,
@@ -198,6 +199,30 @@ def test_paper_random_peak_is_amplitude(amplitude, duration, seed):
     assert road.phases == base.phases and road.frequencies == base.frequencies
     ratio = np.asarray(road.amplitudes) / np.asarray(base.amplitudes)
     np.testing.assert_allclose(ratio, ratio[0], rtol=1e-12)
+
+
+@pytest.mark.parametrize('h,first,count', [
+    (5e-4, 0, 20001),      # a 10 s run's RK4 nodes at 1 kHz
+    (2.5e-4, 12000, 2001),  # a block of the plant node's endless sampler
+    (1e-3, 7, 5), (1e-3, 0, 1), (1e-3, 3, 2), (1e-4, 0, 1000)])
+@pytest.mark.parametrize('road', [paper_random(), iso8608('E', seed=3, fade_in=1.2),
+                                  iso8608('B', seed=1, fade_in=0.0)])
+def test_sum_of_sines_on_grid_equals_displacement(road, h, first, count):
+    """The blocked evaluation is the direct sum at t = i h, to round-off (1e-12 of the
+    road's amplitude; it differs by about 1e-14 here), fade-in included."""
+    t = (first + np.arange(count)) * h
+    direct = road.displacement(t)
+    grid = displacement_on_grid(road, h, first, count)
+    assert grid.shape == (count,)
+    scale = float(np.sum(np.abs(road.amplitudes)))
+    np.testing.assert_allclose(grid, direct, rtol=0, atol=1e-12 * scale)
+
+
+def test_roads_without_a_grid_method_are_sampled_directly():
+    bump = Bump(start=0.01, height=0.004)
+    t = (40 + np.arange(30)) * 1e-3
+    np.testing.assert_array_equal(displacement_on_grid(bump, 1e-3, 40, 30),
+                                  bump.displacement(t))
 
 
 @pytest.mark.parametrize('road', [paper_random(), iso8608('E', seed=3),
