@@ -53,12 +53,16 @@ def repeat(fn: Callable[[], float], n: int) -> dict[str, float]:
             'n': n}
 
 
+SINGLE_RUNS = (('bump', 'proposed'), ('bump', 'passive'), ('random', 'proposed'))
+"""(scenario, strategy) of the offline single-run rows."""
+
+
 def bench_single_run(duration: float = 10.0, strategy: str = 'proposed',
-                     engine: str = 'python') -> float:
-    """Real-time factor of one bump run at 1 kHz (one core), road and metrics included;
+                     engine: str = 'python', scenario: str = 'bump') -> float:
+    """Real-time factor of one run at 1 kHz (one core), road and metrics included;
     ``engine`` as :func:`mre_control.simulation.simulate`'s."""
     from mre_control.simulation import config_from_settings, simulate
-    cfg = config_from_settings('bump', strategy, duration)
+    cfg = config_from_settings(scenario, strategy, duration)
     t0 = time.perf_counter()
     simulate(cfg, engine=engine)
     return duration / (time.perf_counter() - t0)
@@ -85,8 +89,9 @@ def offline(repeats: int = 5) -> dict[str, Any]:
     engines = ('native', 'python') if native_available() else ('python',)
     return {
         'single_run_rt_factor': {
-            e: {s: repeat(lambda s=s, e=e: bench_single_run(10.0, s, e), repeats)
-                for s in ('proposed', 'passive')} for e in engines},
+            e: {f'{sc}/{st}': repeat(lambda sc=sc, st=st, e=e: bench_single_run(10.0, st, e, sc),
+                                     repeats)
+                for sc, st in SINGLE_RUNS} for e in engines},
         'batch_steps_per_s': {
             e: {f'{w}_{"thread" if e == "native" else "process"}':
                 repeat(lambda w=w, e=e: bench_batch(workers=w, engine=e), max(repeats // 2, 2))
@@ -101,9 +106,9 @@ def _fmt(stat: dict[str, float], unit: str) -> str:
 
 def print_offline(result: dict[str, Any]) -> None:
     """The offline figures, one line each."""
-    for engine, per_strategy in result['single_run_rt_factor'].items():
-        for strategy, stat in per_strategy.items():
-            print(f'offline single run, 10 s bump at 1 kHz, {engine:6s} {strategy:9s}: '
+    for engine, per_run in result['single_run_rt_factor'].items():
+        for run, stat in per_run.items():
+            print(f'offline single run, 10 s at 1 kHz, {engine:6s} {run:15s}: '
                   f'{_fmt(stat, "x real time")}')
     for engine, per_workers in result['batch_steps_per_s'].items():
         for workers, stat in per_workers.items():
