@@ -72,6 +72,39 @@ def test_native_loop_is_built_where_it_can_be():
     assert available('loop')
 
 
+def _copy_sources(dest: Path) -> Path:
+    """What a colcon workspace holds of this repo (no tests, venv or build outputs)."""
+    dest.mkdir(parents=True)
+    for entry in SOURCE_ENTRIES:
+        path = REPO / entry
+        if path.is_dir():
+            shutil.copytree(path, dest / entry, ignore=COPY_IGNORE)
+        elif path.is_file():
+            shutil.copy2(path, dest / entry)
+    return dest
+
+
+def test_without_ros_headers_only_the_loop_is_built(tmp_path):
+    """Where rcl's headers are missing (a Python with no ROS), setup.py skips the two
+    extensions on rcl with a warning and still builds the offline loop, which needs
+    none. Built with the venv's base interpreter, whose prefix has no ROS."""
+    base = getattr(sys, '_base_executable', sys.executable)
+    probe = subprocess.run([base, '-c', 'import setuptools, sys; print(sys.prefix)'],
+                           capture_output=True, text=True, timeout=60)
+    if probe.returncode != 0 or not _can_build_loop():
+        pytest.skip('no base interpreter with setuptools, or no C compiler')
+    if (Path(probe.stdout.strip()) / 'include' / 'rcl' / 'rcl' / 'rcl.h').is_file():
+        pytest.skip('the base interpreter has the ROS headers too')
+    src = _copy_sources(tmp_path / 'src')
+    env = {k: v for k, v in os.environ.items() if k != 'AMENT_PREFIX_PATH'}
+    result = subprocess.run([base, 'setup.py', 'build_ext', '--build-lib', str(tmp_path / 'out')],
+                            cwd=src, env=env, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    assert 'no ROS headers' in result.stdout + result.stderr
+    built = sorted(p.name.split('.')[0] for p in (tmp_path / 'out').rglob('*.so'))
+    assert built == ['_loop']
+
+
 def _find_colcon() -> str:
     local = Path(sys.executable).parent / 'colcon'
     if local.is_file():
@@ -84,14 +117,7 @@ def _find_colcon() -> str:
 
 @pytest.mark.slow
 def test_colcon_build(tmp_path):
-    src = tmp_path / 'src' / PACKAGE
-    src.mkdir(parents=True)
-    for entry in SOURCE_ENTRIES:
-        path = REPO / entry
-        if path.is_dir():
-            shutil.copytree(path, src / entry, ignore=COPY_IGNORE)
-        elif path.is_file():
-            shutil.copy2(path, src / entry)
+    _copy_sources(tmp_path / 'src' / PACKAGE)
 
     env = dict(os.environ)
     env['COLCON_HOME'] = str(tmp_path / 'colcon_home')  # ignore any user colcon config
