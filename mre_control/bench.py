@@ -18,9 +18,18 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-QUICK = {'repeats': 1, 'suite_duration': 2.0, 'rates': (1000.0,)}
+QUICK = {'repeats': 1, 'suite_duration': 2.0, 'rates': (1000.0,), 'jitter_duration': 1.0}
 """``--quick``: a smoke configuration (one repeat, 2 s runs, 1000 Hz only)."""
-DEFAULTS = {'repeats': 5, 'suite_duration': 5.0, 'rates': (500.0, 1000.0, 2000.0)}
+DEFAULTS = {'repeats': 5, 'suite_duration': 5.0, 'rates': (500.0, 1000.0, 2000.0),
+            'jitter_duration': 5.0}
+
+
+def measure_jitter(duration: float) -> dict[str, Any]:
+    """The machine's wake-up jitter at 1 ms (:mod:`mre_control.bench_jitter`), printed."""
+    from mre_control import bench_jitter as bj
+    rows = bj.machine_jitter(duration, 1e-3)
+    print(bj.format_jitter(rows, duration, 1e-3))
+    return {'duration_s': duration, 'period_s': 1e-3, 'cpus': rows}
 
 
 def machine_info() -> dict[str, Any]:
@@ -150,6 +159,8 @@ def run_bench(out: Path, repeats: int | None = 5, *, offline_part: bool = True,
         result['offline'] = offline(reps)
         print_offline(result['offline'])
     duration = float(suite_duration or preset['suite_duration'])
+    if floor_part or suite_part:     # what every loop on this machine inherits
+        result['machine_jitter'] = measure_jitter(float(preset['jitter_duration']))
     if floor_part:
         from mre_control import bench_floor as bf
         rates_f = rates or (1000.0,)
@@ -179,11 +190,13 @@ def run_soak_bench(out: Path, seconds: float = 600.0, interval: float = 5.0,
     from mre_control import bench_suite as bs
     machine = machine_info()
     print(_header(machine))
+    jitter = measure_jitter(float(DEFAULTS['jitter_duration']))
     print(f'soak: starting {seconds:g} s at 1000 Hz with recording (one line a minute)')
     soak = bs.run_soak(seconds, interval, runs_dir=runs_dir)
     result = {'machine': machine, 'command': list(command if command is not None
                                                   else sys.argv),
-              'date': time.strftime('%Y-%m-%d %H:%M:%S %z'), **soak}
+              'date': time.strftime('%Y-%m-%d %H:%M:%S %z'), 'machine_jitter': jitter,
+              **soak}
     print(bs.format_soak(soak))
     _write(out, result)
     return result
