@@ -46,13 +46,24 @@ def ros_context():
 
 @pytest.fixture
 def executor(ros_context):
-    """An EventsExecutor on the test's Context (what the suite's nodes use)."""
+    """An EventsExecutor on the test's Context (what the suite's nodes use).
+
+    At teardown every node added to it is destroyed. Left to the garbage collector (a
+    node and its executor reference each other), a node's subscriptions stayed in the
+    DDS graph after its Context was shut down, for minutes in some runs: a test sink on
+    /mre/state was then counted by later tests' plants as one of their subscribers, so
+    those runs started before their recorder had subscribed (session 10)."""
     from mre_control.nodes.common import make_executor
     ex = make_executor(context=ros_context)
     try:
         yield ex
     finally:
+        nodes = list(ex.get_nodes())
+        for node in nodes:
+            ex.remove_node(node)
         ex.shutdown()
+        for node in nodes:
+            node.destroy_node()
 
 
 def spin_until(executor, predicate, timeout: float = 10.0, step: float = 0.02) -> bool:
