@@ -12,8 +12,9 @@ Order of one sample k (the contract the lockstep node test checks):
 
 :func:`simulate` runs one scenario on Python floats, or, with the ``native`` engine, the
 same loop compiled (``mre_control/native/loop.c``: the same operations in the same order,
-so the same columns to the bit); :func:`simulate_batch` runs many road realisations at
-once on numpy arrays (same kernels, see core.backend).
+so the same columns to the bit). :func:`simulate_batch` runs many road realisations: one
+C loop per road on worker threads (native), or all at once on numpy arrays (python: the
+same kernels as the scalar loop, see core.backend).
 """
 from __future__ import annotations
 
