@@ -411,7 +411,7 @@ def simulate_batch(cfg: SimulationConfig, roads: Sequence[Road],
         chunks = [list(roads[i::workers]) for i in range(workers)]
         with mp.get_context('fork').Pool(workers) as pool:
             parts = pool.starmap(simulate_batch,
-                                 [(cfg, c, None, 1, keep_columns) for c in chunks])
+                                 [(cfg, c, None, 1, keep_columns, 'python') for c in chunks])
         results: list[SimResult | None] = [None] * len(roads)
         for i, part in enumerate(parts):
             results[i::workers] = part

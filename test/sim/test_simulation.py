@@ -194,3 +194,16 @@ def test_params_file_settings_reach_plant_nominal_and_controller(tmp_path):
     cfg = config_from_settings('bump', 'proposed', 0.1, settings=settings)
     assert (cfg.plant.ms, cfg.nominal.k0a, cfg.controller.k_sliding) == (3.0, 21000.0, 5.0)
     assert cfg.nominal.ms == 2.45 and cfg.plant.k0a == 22000.0
+
+
+def test_python_batch_over_processes_stays_on_the_python_engine():
+    """``engine='python'`` with workers: each forked worker vectorises its runs too (it
+    once fell back to ``auto`` there and ran the C loop), and the order is kept."""
+    cfg, single, _ = _runs('adaptive')
+    roads = [Bump(start=START, height=h) for h in HEIGHTS] * 2
+    split = simulate_batch(cfg, roads, workers=2, engine='python')
+    assert [r.engine for r in split] == ['python'] * len(roads)
+    for j, run in enumerate(split):
+        for name in COLUMNS:
+            np.testing.assert_allclose(run.columns[name], single[j % 3].columns[name],
+                                       rtol=1e-9, atol=1e-12, err_msg=f'run {j}, {name}')
