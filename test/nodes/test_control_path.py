@@ -130,19 +130,21 @@ def test_a_reader_added_after_start_is_served(native, ros):
 def test_the_deadline_callback_fires_at_its_time(native, ros):
     from mre_control.nodes.common import now_ns
     node = make_node(ros, 'cp_timer')
-    period = 2_000_000
+    # A period long against a noisy host's wake-up lateness (ms): a timer that fired a
+    # period late would fail the median, the host alone would not.
+    period = 10_000_000
     start = now_ns(node)
     fired: list[int] = []
 
     def due() -> int | None:
-        return start + (len(fired) + 1) * period if len(fired) < 50 else None
+        return start + (len(fired) + 1) * period if len(fired) < 30 else None
 
     node.path.timer(due, lambda: fired.append(now_ns(node)))
     node.path.start()
-    assert ros.spin_until(lambda: len(fired) == 50, 5.0)
+    assert ros.spin_until(lambda: len(fired) == 30, 5.0)
     lateness = [t - (start + (k + 1) * period) for k, t in enumerate(fired)]
     assert min(lateness) >= 0                      # never early
-    assert sorted(lateness)[25] < period           # and mostly within its period
+    assert sorted(lateness)[15] < period           # and mostly within its period
 
 
 def test_an_exception_in_a_handler_ends_the_node_with_exit_code_1(native, ros):
