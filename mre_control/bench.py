@@ -2,8 +2,10 @@
 
 Offline part: the single-run real-time factor and the batch closed-loop throughput,
 each the median of several repeats with its spread (these machines are noisy).
-Suite part (``--suite``) and soak (``--soak``): :mod:`mre_control.bench_suite`.
-``mre bench`` with neither ``--offline`` nor ``--suite`` runs both.
+Suite part (``--suite``) and soak (``--soak``): :mod:`mre_control.bench_suite`; floor
+(``--floor``): :mod:`mre_control.bench_floor`; replay timing (``--replay``):
+:mod:`mre_control.bench_replay`. ``mre bench`` with none of these flags runs all but the
+soak.
 """
 from __future__ import annotations
 
@@ -141,7 +143,7 @@ def run_bench(out: Path, repeats: int | None = 5, *, offline_part: bool = True,
               suite_part: bool = False, floor_part: bool = False, quick: bool = False,
               suite_duration: float | None = None, rates: Sequence[float] | None = None,
               executors: Sequence[str] | None = None, runs_dir: Path | None = None,
-              transports: Sequence[str] | None = None,
+              transports: Sequence[str] | None = None, replay_part: bool = False,
               command: Sequence[str] | None = None) -> dict[str, Any]:
     """Run the benchmarks, print a table and write ``out`` (JSON).
 
@@ -178,6 +180,12 @@ def run_bench(out: Path, repeats: int | None = 5, *, offline_part: bool = True,
         suite = bs.run_suite(configs, reps, duration, runs_dir)
         result['suite'] = suite
         print(bs.format_suite(suite['summary'], suite['goals'], suite.get('goals_also')))
+    if replay_part:
+        from mre_control import bench_replay as br
+        print(f'replay: {len(br.TOPIC_SETS)} topic sets x rates '
+              f'{"/".join(f"{r:g}" for r in br.RATES)} x {reps} repeats')
+        result['replay'] = br.run_replay(reps)
+        print(br.format_replay(result['replay']))
     result['loadavg_end'] = os.getloadavg()
     _write(out, result)
     return result

@@ -92,9 +92,9 @@ def _bench(args: argparse.Namespace) -> int:
             raise ParameterError(f'--{name.replace("_", "-")}', value, '> 0')
     runs_dir = Path(args.runs_dir) if args.runs_dir else None
     if args.soak is not None:
-        if args.offline or args.suite or args.floor:
+        if args.offline or args.suite or args.floor or args.replay:
             raise ParameterError('--soak', args.soak,
-                                 'used without --offline, --suite and --floor')
+                                 'used without --offline, --suite, --floor and --replay')
         run_soak_bench(Path(args.out or 'out/soak.json'), args.soak, args.soak_interval,
                        runs_dir, command=['mre', *sys.argv[1:]])
         return 0
@@ -108,10 +108,10 @@ def _bench(args: argparse.Namespace) -> int:
         from mre_control.nodes.control_path import TRANSPORTS
         if any(t not in TRANSPORTS for t in transports):
             raise ParameterError('--transports', args.transports, f'a list of {TRANSPORTS}')
-    every = not args.offline and not args.suite and not args.floor
+    every = not (args.offline or args.suite or args.floor or args.replay)
     run_bench(Path(args.out or 'out/bench.json'), args.repeats,
               offline_part=args.offline or every, suite_part=args.suite or every,
-              floor_part=args.floor or every,
+              floor_part=args.floor or every, replay_part=args.replay or every,
               quick=args.quick, suite_duration=args.suite_duration,
               rates=_floats(args.rates, '--rates'), executors=executors, runs_dir=runs_dir,
               transports=transports, command=['mre', *sys.argv[1:]])
@@ -148,7 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser(
         'bench', help='benchmarks: print a table, write JSON',
         description='Benchmarks that print numbers (never pass/fail) with the machine they '
-                    'ran on. No flag: offline, floor and suite. See docs/benchmarks.md.')
+                    'ran on. No flag: offline, floor, suite and replay. See docs/benchmarks.md.')
     bench.add_argument('--offline', action='store_true',
                        help='the offline part (real-time factor, batch throughput)')
     bench.add_argument('--suite', action='store_true',
@@ -158,6 +158,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help='what rclpy and DDS allow here: the suite\'s loop of echo nodes '
                             '(same topics, types, QoS, executor; no computation, no '
                             'recorder), multi- and single-process, at 1 kHz (or --rates)')
+    bench.add_argument('--replay', action='store_true',
+                       help='how closely bag_replay keeps a bag\'s timing: a 1 kHz run '
+                            'replayed at rates 1 and 2, the state topic alone and every '
+                            'topic')
     bench.add_argument('--soak', nargs='?', type=float, const=600.0, default=None,
                        metavar='SECONDS', help='one long real-time run at 1 kHz with '
                                                'recording (default 600 s); nothing else')

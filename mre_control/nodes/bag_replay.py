@@ -251,6 +251,14 @@ class BagReplay(Node):
             time.sleep(0.02)
         self.get_logger().warn(f'not every topic has {need} subscribers; starting anyway')
 
+    # The player's clock and timed wait (the wait with ``self._lock`` held): the timing
+    # of the replay goes through these two, so a test can play it on a virtual clock.
+    def _clock_ns(self) -> int:
+        return time.monotonic_ns()
+
+    def _wait(self, seconds: float) -> None:
+        self._lock.wait(seconds)
+
     def _sleep_until(self, target_ns: int) -> bool:
         """Wait for the deadline; False if stopped. Pauses shift ``self._origin``."""
         precise = self.params['precise_timing']
@@ -259,23 +267,23 @@ class BagReplay(Node):
                 if self._stop:
                     return False
                 if self._paused:
-                    began = time.monotonic_ns()
+                    began = self._clock_ns()
                     while self._paused and not self._stop:
-                        self._lock.wait(0.1)
-                    self._origin += time.monotonic_ns() - began
+                        self._wait(0.1)
+                    self._origin += self._clock_ns() - began
                     continue
-            now = time.monotonic_ns()
+            now = self._clock_ns()
             target = target_ns + self._origin
             left = target - now
             if left <= 0:
                 return True
             if left > SPIN_NS or not precise:
                 with self._lock:
-                    self._lock.wait(max(left - (SPIN_NS if precise else 0), 0) / 1e9)
-                if not precise and time.monotonic_ns() >= target:
+                    self._wait(max(left - (SPIN_NS if precise else 0), 0) / 1e9)
+                if not precise and self._clock_ns() >= target:
                     return True
                 continue
-            while time.monotonic_ns() < target:
+            while self._clock_ns() < target:
                 pass
             return True
 
@@ -284,7 +292,7 @@ class BagReplay(Node):
             self._wait_subscribers()
             if self.params['delay'] > 0 and not self._stop:
                 with self._lock:
-                    self._lock.wait(self.params['delay'])
+                    self._wait(self.params['delay'])
             rate = float(self.params['rate'])
             topics = set(self.publishers_)
             start_ns = self.bag_start_ns + int(self.params['start_offset'] * 1e9)
@@ -299,7 +307,7 @@ class BagReplay(Node):
                 for log_time, topic, data in iter_raw(self.path, topics, start_ns):
                     if first is None:
                         first = log_time
-                        self._origin = time.monotonic_ns()
+                        self._origin = self._clock_ns()
                     offset = 0 if lockstep else int((log_time - first) / rate)
                     if not self._sleep_until(offset):
                         return
@@ -318,7 +326,7 @@ class BagReplay(Node):
                             if not self._wait_answer(stamp):
                                 return
                     else:
-                        self.lateness_ns.append(time.monotonic_ns() - (self._origin + offset))
+                        self.lateness_ns.append(self._clock_ns() - (self._origin + offset))
                 self.loops += 1
                 if not self.params['loop']:
                     break

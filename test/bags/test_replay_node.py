@@ -12,6 +12,7 @@ import pytest
 
 from mre_control.bag import suite
 from mre_control.bag.reader import read_bag
+from mre_control.bench_replay import pacing
 
 pytestmark = pytest.mark.ros
 
@@ -121,6 +122,69 @@ def test_loop(ros_context, executor, helpers):
     sink.destroy_node()
 
 
+class _Recorder:
+    """Stands in for a publisher: stores (player's clock [ns], bytes)."""
+
+    def __init__(self, clock):
+        self.clock = clock
+        self.sent: list[tuple[int, bytes]] = []
+
+    def publish(self, data) -> None:
+        self.sent.append((self.clock(), data))
+
+
+def _virtual_replay(ctx, **params):
+    """The player on a virtual clock: each read of it advances it by 1 us, a timed wait
+    by the wait's length, so its timing decisions are tested without the host's."""
+    from rclpy.parameter import Parameter
+
+    from mre_control.nodes.bag_replay import BagReplay
+
+    class Virtual(BagReplay):
+        vnow = 0
+
+        def _clock_ns(self) -> int:
+            self.vnow += 1_000
+            return self.vnow
+
+        def _wait(self, seconds: float) -> None:
+            self.vnow += int(seconds * 1e9)
+            self._lock.wait(0)            # (lets set_paused in)
+
+    overrides = [Parameter('bag_path', value=str(BAG)), Parameter('start_paused', value=True)]
+    overrides += [Parameter(k, value=v) for k, v in params.items()]
+    return Virtual(context=ctx, parameter_overrides=overrides)
+
+
+@pytest.mark.parametrize('rate,precise', [(1.0, True), (2.0, True), (0.5, False)])
+def test_every_message_goes_out_at_its_time_on_a_virtual_clock(ros_context, rate, precise):
+    """Each message leaves at its recorded time over the rate from the first one: never
+    early, and no later than the clock's resolution (a player that sent in bursts, or
+    ignored the rate, would be off by milliseconds)."""
+    from mre_control.nodes.bag_replay import header_stamp
+    rep = _virtual_replay(ros_context, rate=rate, precise_timing=precise)
+    recorders = {}
+    for topic in list(rep.publishers_):
+        recorders[topic] = rep.publishers_[topic] = _Recorder(lambda: rep.vnow)
+    rep.set_paused(False)
+    assert rep.wait_done(30.0) and rep.finished and rep.exit_code == 0
+    recorded = read_bag(BAG, raw=True)
+    sent = sorted((t, topic, data) for topic, r in recorders.items() for t, data in r.sent)
+    assert len(sent) == sum(len(v.raw) for v in recorded.values()) == rep.published
+    for topic, r in recorders.items():
+        assert [d for _, d in r.sent] == recorded[topic].raw      # all, in order
+    when = {(topic, bytes(d)): t for topic, v in recorded.items()
+            for t, d in zip(v.log_ns, v.raw)}
+    first_log = min(min(v.log_ns) for v in recorded.values())
+    t0 = sent[0][0]                    # itself a few clock reads after its deadline
+    late_us = np.array([(t - t0) - (when[(topic, bytes(d))] - first_log) / rate
+                        for t, topic, d in sent]) / 1e3
+    assert late_us.min() > -5.0 and late_us.max() < 50.0, (late_us.min(), late_us.max())
+    stamps = [header_stamp(d) for _, d in recorders[suite.STATE].sent]
+    assert stamps == sorted(stamps)
+    rep.destroy_node()
+
+
 @pytest.mark.parametrize('rate', [1.0, 2.0])
 def test_timing_as_a_process(ros_context, executor, helpers, rate):
     sink = _sink(ros_context, [suite.STATE], raw=False)
@@ -143,28 +207,15 @@ def test_timing_as_a_process(ros_context, executor, helpers, rate):
     assert len(got) >= 1495, f'{len(got)} of 1500 state samples arrived (best effort)'
     arrival = np.array([t for t, _ in got], dtype=np.int64)
     stamps = np.array([suite.stamp_ns(m) for _, m in got], dtype=np.int64)
-    # arrival minus schedule, about its median (the constant part is transport latency)
-    schedule = (stamps - stamps[0]) / rate
-    offset = (arrival - arrival[0] - schedule) / 1e6
-    error_ms = offset - np.median(offset)
-    # speed: the median slope over pairs half the run apart, which a stall of this
-    # process (tens of ms on a loaded machine) cannot bend as it does a least-squares fit
-    half = len(schedule) // 2
-    slope = float(np.median((arrival[half:2 * half] - arrival[:half])
-                            / (schedule[half:2 * half] - schedule[:half])))
-    p50, p90, p99 = np.percentile(np.abs(error_ms), [50, 90, 99])
-    print(f'\nreplay timing at rate {rate}: |arrival - schedule - median| p50 {p50:.3f} ms, '
-          f'p90 {p90:.3f} ms, p99 {p99:.3f} ms, max {np.abs(error_ms).max():.3f} ms; '
-          f'speed {slope:.5f} of the requested')
-    # Timing figures are reported, not asserted: on a shared 2-core machine they follow
-    # the host (the p50 bound once held here failed CI at 0.51 ms on a host that stalled
-    # processes for 12 ms; `mre bench --replay` measures them). What is asserted holds
-    # on any host: the speed, and the pacing. A stall makes the player catch up with a few
-    # back-to-back messages, so the median gap between arrivals stays at the recorded
-    # period over the rate; a player that sent in bursts would have a median gap near 0,
-    # one that ignored the rate would be off by that factor.
-    assert abs(slope - 1.0) < 0.01
-    gap_ms = float(np.median(np.diff(arrival))) / 1e6
-    period_ms = float(np.median(np.diff(stamps))) / 1e6 / rate
-    assert 0.75 * period_ms < gap_ms < 1.25 * period_ms, (gap_ms, period_ms)
+    p = pacing(arrival, stamps, rate)
+    print(f'\nreplay timing at rate {rate}: |arrival - schedule - median| p50 '
+          f'{p["error_p50_ms"]:.3f} ms, p90 {p["error_p90_ms"]:.3f} ms, p99 '
+          f'{p["error_p99_ms"]:.3f} ms, max {p["error_max_ms"]:.3f} ms; speed '
+          f'{p["speed"]:.5f} of the requested, gap ratio {p["gap_ratio"]:.3f}')
+    # Timing figures are reported, not asserted: they follow the host (a p50 bound of
+    # 0.5 ms once held here failed CI at 0.51 ms on a host that stalled processes for
+    # 12 ms; `mre bench --replay` measures them, and the test above checks the player's
+    # timing on a virtual clock). The speed, a median over 750 pairs of samples half the
+    # run apart, holds on any host.
+    assert abs(p['speed'] - 1.0) < 0.01
     assert np.all(np.diff(stamps) > 0)
