@@ -73,12 +73,14 @@ plant_simulator:
     lockstep_timeout: 0.5
     # Lockstep: re-publish the pending sample after this long without its current [s]; nodes answer a repeated stamp with their cached output. (range [0.001, 60.0])
     lockstep_retry: 0.05
-    # Wait at most this long for min_subscribers subscribers on the state topic and a current publisher before the first sample [s]. (range [0.0, 3600.0])
+    # Wait at most this long for min_subscribers subscribers on the state topic (the wait_for_nodes among them) and a current publisher before the first sample [s]; then start anyway, with a warning. (range [0.0, 3600.0])
     startup_timeout: 10.0
     # After the subscribers have matched, wait this long before the first sample [s]: matching is seen by the publisher first, and a reader that has not yet matched drops best-effort samples. (range [0.0, 60.0])
     startup_settle: 0.25
-    # Subscribers of the state topic to wait for before the first sample [-] (observer, controller, driver; mre run adds its recorder, or its own monitor when the run is not recorded). (range [0, 100]; read-only)
-    min_subscribers: 3
+    # Subscribers of the state topic to wait for before the first sample [-] (controller and driver; mre run adds the observer and its recorder, or its own monitor when the run is not recorded, which read the observer's output). (range [0, 100]; read-only)
+    min_subscribers: 2
+    # Nodes that must have subscribed to the state topic before the first sample, comma-separated (a bare name in any namespace, or /namespace/name), on top of the min_subscribers count: a reader of another program on the domain (ros2 topic echo) cannot start the run early. Empty: the count alone. (A string, not a string array: an empty array has no type in a ROS 2 params file or on the command line.) (read-only)
+    wait_for_nodes: 'switching_controller,current_driver'
     # Named true-plant parameter set; empty: use the plant.* parameters. A named set overwrites all plant.* at start-up. (one of '', 'table1_literal_si', 'table1_mm'; read-only)
     plant_set: ''
     # Road options as key=value,key=value (e.g. height=0.01,start=0.2), on top of the scenario's. (read-only)

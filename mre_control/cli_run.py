@@ -204,12 +204,14 @@ def _coerce_to(spec: Any, text: Any) -> Any:
 
 
 def build_overrides(args: argparse.Namespace, base: dict[str, dict[str, Any]],
-                    extra_subscribers: int = 0, monitor_subscribes: bool = True
+                    extra_readers: Sequence[str] = (), monitor_subscribes: bool = True
                     ) -> dict[str, dict[str, Any]]:
     """Node sections for the run's command-line settings (see :func:`suite.override_sections`).
-    The plant waits for 3 state subscribers (observer, controller, driver), the monitor's
-    if it subscribes (``monitor_subscribes``: an unrecorded run) and ``extra_subscribers``."""
+    The plant waits for its state readers, by count and by name: observer, controller,
+    driver, the monitor if it subscribes (``monitor_subscribes``: an unrecorded run) and
+    the nodes of ``extra_readers`` (the recorder)."""
     from mre_control.core.params import parameter_set
+    from mre_control.nodes.specs import LOOP_READERS, MONITOR_NODE, OBSERVER_NODE
     from mre_control.suite import CONTROLLER, NODES, OBSERVER, PLANT, effective_params, specs_of
     from mre_sim.nodes.road_sampler import format_options, parse_options
 
@@ -263,7 +265,11 @@ def build_overrides(args: argparse.Namespace, base: dict[str, dict[str, Any]],
     scenario = out[PLANT].get('scenario', eff0[PLANT]['scenario'])
     duration = args.duration if args.duration is not None else SCENARIOS[scenario][2]
     put('duration', float(duration), [PLANT])
-    put('min_subscribers', 3 + int(monitor_subscribes) + extra_subscribers, [PLANT])
+    # the recorder and the monitor read /mre/hysteresis, so the observer reads the state
+    readers = [OBSERVER_NODE, *LOOP_READERS, *([MONITOR_NODE] if monitor_subscribes else []),
+               *extra_readers]
+    put('min_subscribers', len(readers), [PLANT])
+    put('wait_for_nodes', ','.join(readers), [PLANT])
     eff = effective_params([base, out])
     if eff[CONTROLLER]['strategy'] == 'passive' and 'initial_current' not in out[PLANT]:
         # The offline loop holds passive_current from t = 0 for the passive strategy.
@@ -415,7 +421,7 @@ def run_command(args: argparse.Namespace) -> int:
                           state_after=NODE_NAMES) or [])
         from mre_control.bag import default_bag
         bag = default_bag(Path(args.bag) if args.bag else None, out)
-    overrides = build_overrides(args, base, extra_subscribers=len(extra),
+    overrides = build_overrides(args, base, extra_readers=[name for name, _ in extra],
                                 monitor_subscribes=bag is None)
     if args.foxglove is not None:  # not counted: it subscribes only while a viewer watches
         from mre_control.live import live_bridge_hook

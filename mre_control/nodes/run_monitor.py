@@ -40,6 +40,7 @@ from mre_control.nodes.common import (
     sensor_qos,
     stamp_to_ns,
 )
+from mre_control.nodes.specs import MONITOR_NODE
 
 
 class RunMonitorNode(Node):
@@ -48,7 +49,7 @@ class RunMonitorNode(Node):
 
     def __init__(self, rate_hz: float = 1000.0, depth: int = 10000, lockstep: bool = False,
                  collect: bool = True, producers: Iterable[str] = (), **kwargs: Any):
-        super().__init__('mre_run_monitor', **kwargs)
+        super().__init__(MONITOR_NODE, **kwargs)
         self.rate_hz = rate_hz
         self.store = SampleStore()
         self.diagnostics: dict[str, dict[str, str]] = {}

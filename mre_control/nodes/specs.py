@@ -143,6 +143,14 @@ def common_specs() -> list[ParamSpec]:
     ]
 
 
+LOOP_READERS = ('switching_controller', 'current_driver')
+"""The loop's nodes, which always read the plant's state topic (the plant waits for
+them). The hysteresis_observer reads it only once something reads its /mre/hysteresis
+(mre run's recorder or monitor, or a controller with hysteresis_source topic)."""
+OBSERVER_NODE = 'hysteresis_observer'
+MONITOR_NODE = 'mre_run_monitor'
+"""The node ``mre run`` keeps in its own process (a state reader when nothing records)."""
+
 CONTROL_DEPTH = 1
 """Default history depth of the control path's subscriptions (see control_specs)."""
 
@@ -284,14 +292,22 @@ def plant_specs() -> list[ParamSpec]:
               'this long without its current [s]; nodes answer a repeated stamp with '
               'their cached output.', 1e-3, 60.0),
         _spec('startup_timeout', 10.0, 'Wait at most this long for min_subscribers '
-              'subscribers on the state topic and a current publisher before the first '
-              'sample [s].', 0.0, 3600.0),
+              'subscribers on the state topic (the wait_for_nodes among them) and a current '
+              'publisher before the first sample [s]; then start anyway, with a warning.',
+              0.0, 3600.0),
         _spec('startup_settle', 0.25, 'After the subscribers have matched, wait this long '
               'before the first sample [s]: matching is seen by the publisher first, and a '
               'reader that has not yet matched drops best-effort samples.', 0.0, 60.0),
-        _spec('min_subscribers', 3, 'Subscribers of the state topic to wait for before '
-              'the first sample [-] (observer, controller, driver; mre run adds its '
-              'recorder, or its own monitor when the run is not recorded).', 0, 100,
+        _spec('min_subscribers', len(LOOP_READERS), 'Subscribers of the state topic to '
+              'wait for before the first sample [-] (controller and driver; mre run adds '
+              'the observer and its recorder, or its own monitor when the run is not '
+              'recorded, which read the observer\'s output).', 0, 100, read_only=True),
+        _spec('wait_for_nodes', ','.join(LOOP_READERS), 'Nodes that must have subscribed '
+              'to the state topic before the first sample, comma-separated (a bare name in '
+              'any namespace, or /namespace/name), on top of the min_subscribers count: a '
+              'reader of another program on the domain (ros2 topic echo) cannot start the '
+              'run early. Empty: the count alone. (A string, not a string array: an empty '
+              'array has no type in a ROS 2 params file or on the command line.)',
               read_only=True),
         _spec('plant_set', '', 'Named true-plant parameter set; empty: use the plant.* '
               'parameters. A named set overwrites all plant.* at start-up.', choices=sets,

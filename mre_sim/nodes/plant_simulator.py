@@ -20,7 +20,9 @@ Timing:
   ``lockstep_timeout`` (stepping with the held current; reported).
 
 Before the first sample the node waits (up to ``startup_timeout``) for
-``min_subscribers`` matched subscribers on the state topic and a current publisher.
+``min_subscribers`` matched subscribers on the state topic, among them every node of
+``wait_for_nodes`` (by name: another program's reader cannot start the run early), and
+a current publisher.
 With ``duration`` > 0 it stops after ``duration * rate_hz`` samples and exits.
 """
 from __future__ import annotations
@@ -56,6 +58,7 @@ from mre_control.nodes.common import (
     stamp_to_ns,
 )
 from mre_control.nodes.control_path import ControlPathNode
+from mre_control.nodes.readiness import missing_nodes, parse_node_names
 from mre_control.nodes.specs import plant_specs
 from mre_control.simulation import SCENARIOS
 from mre_sim.nodes.road_sampler import RoadSampler, parse_options
@@ -103,6 +106,7 @@ class PlantSimulatorNode(ControlPathNode):
             raise ParameterError('initial_current', v['initial_current'],
                                  f'in [0, plant.i_max={self.plant.i_max}] A')
         self.current = float(v['initial_current'])
+        self.wait_for = parse_node_names(v['wait_for_nodes'])
 
         depth = int(v['qos_depth'])
         sq = sensor_qos(depth, reliable=self.lockstep)
@@ -169,10 +173,18 @@ class PlantSimulatorNode(ControlPathNode):
                    for pub in (self.state_pub, self.accel_pub, self.truth_pub,   # reports them)
                                self.diagnostics.pub))
 
+    def missing_readers(self) -> list[str]:
+        """The nodes of ``wait_for_nodes`` not (yet) subscribed to the state topic."""
+        if not self.wait_for:
+            return []
+        infos = self.get_subscriptions_info_by_topic(self.state_pub.publisher.topic_name)
+        return missing_nodes(self.wait_for, ((i.node_namespace, i.node_name) for i in infos))
+
     def _check_startup(self) -> None:
         subs = self.state_pub.get_subscription_count()
         pubs = self.current_sub.get_publisher_count()
-        ready = subs >= self.values['min_subscribers'] and pubs >= 1
+        missing = self.missing_readers()
+        ready = subs >= self.values['min_subscribers'] and pubs >= 1 and not missing
         now = time.monotonic()
         waited = now - self._start_mono
         if ready:
@@ -187,7 +199,8 @@ class PlantSimulatorNode(ControlPathNode):
             self.get_logger().warning(
                 f'starting after startup_timeout={self.values["startup_timeout"]} s with '
                 f'{subs} state subscriber(s) (wanted {self.values["min_subscribers"]}) and '
-                f'{pubs} current publisher(s)')
+                f'{pubs} current publisher(s)'
+                + (f'; not subscribed: {", ".join(missing)}' if missing else ''))
             self.counters['startup_timeout'] = 1
         self._startup_timer.cancel()     # cancelled, not destroyed, inside its callback
         self._start()

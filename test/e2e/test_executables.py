@@ -1,5 +1,6 @@
 """The four node executables on PATH: they start, answer on their parameter services,
-stop cleanly on SIGTERM and SIGINT, and refuse an invalid params file with the reason."""
+stop cleanly on SIGTERM and SIGINT, refuse an invalid params file with the reason, and
+run as the launch file starts them (the plant waiting for its readers by name)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -68,3 +69,84 @@ def test_invalid_parameters_refuse_to_start(ros_env, tmp_path, name, override, r
         assert done.returncode == 2 and 'error:' in done.stderr, done.stderr
     else:
         assert done.returncode == 2 and reason in done.stderr, done.stderr
+
+
+
+@pytest.fixture
+def launched(ros_env, tmp_path):
+    """Start an executable as `ros2 launch mre_control suite.launch.py` does (the
+    package's params file), the plant for a 1 s run; every process is stopped at the
+    end. Returns (start, processes)."""
+    # (a node's section of a params file beats `-p`, which applies to every node)
+    run = tmp_path / 'run.yaml'
+    run.write_text('plant_simulator:\n  ros__parameters:\n    duration: 1.0\n'
+                   '    startup_timeout: 60.0\n')
+    procs: dict[str, subprocess.Popen] = {}
+
+    def start(name: str) -> None:
+        procs[name] = subprocess.Popen(
+            [str(BIN / name), '--ros-args', '--params-file', PARAMS, '--params-file',
+             str(run)], env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            text=True)
+    yield start, procs
+    for proc in procs.values():
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+    for proc in procs.values():
+        try:
+            proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+
+
+def _plant_log(ros_client, plant: subprocess.Popen, seen: list) -> str:
+    """The plant's output once its 1 s run has ended by itself (exit code 0)."""
+    if not ros_client.spin_until(lambda: plant.poll() is not None, 45.0):
+        plant.send_signal(signal.SIGINT)
+        out, _ = plant.communicate(timeout=10)
+        raise AssertionError(f'the run did not end ({len(seen)} samples seen):\n{out}')
+    out, _ = plant.communicate(timeout=10)
+    assert plant.returncode == 0, out
+    return out
+
+
+def test_the_launch_files_nodes_start_without_waiting_for_startup_timeout(launched,
+                                                                          ros_client):
+    """The four executables as the launch file starts them: the run starts once the
+    controller and the driver read the state. The observer reads it only when something
+    reads its output, which nothing here does; the package's defaults used to count it
+    (min_subscribers 3), and a launched suite waited the whole startup_timeout."""
+    start, procs = launched
+    for name in EXECUTABLES:
+        start(name)
+    out = _plant_log(ros_client, procs['plant_simulator'], [])
+    assert 'startup_timeout' not in out and 'run complete: 1000 samples' in out, out
+
+
+def test_the_launch_files_nodes_start_on_their_readers_not_on_a_foreign_one(launched,
+                                                                           ros_client):
+    """A reader of /mre/state from another program (as `ros2 topic echo` would be) there
+    first. With the plant and the driver up, the state has its two readers by count,
+    but not the controller by name: no sample goes out. Once the controller is up, the
+    run starts and runs its 1000 samples."""
+    from sensor_msgs.msg import JointState
+
+    from mre_control.nodes.common import TOPICS, sensor_qos
+    got: list = []
+    node = ros_client.node
+    node.create_subscription(JointState, TOPICS['state'], got.append, sensor_qos(2000))
+    start, procs = launched
+    start('plant_simulator')
+    start('current_driver')
+    assert ros_client.spin_until(
+        lambda: len(node.get_subscriptions_info_by_topic(TOPICS['state'])) >= 2
+        and node.get_publishers_info_by_topic(TOPICS['current']), 30.0), \
+        'the driver did not subscribe'
+    ros_client.spin_until(lambda: bool(got), 2.0)
+    assert not got, 'the plant started on a foreign reader'
+    start('switching_controller')
+    start('hysteresis_observer')
+    out = _plant_log(ros_client, procs['plant_simulator'], got)
+    assert 'startup_timeout' not in out and 'run complete: 1000 samples' in out, out
+    assert got                         # (best effort, to a reader that nothing waits for)

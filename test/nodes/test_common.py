@@ -124,6 +124,12 @@ def test_mre_run_settings_become_node_overrides():
     assert plant['duration'] == 5.0                      # the scenario's default
     assert all(ov[n]['lockstep'] is True for n in ov)
     assert plant['initial_current'] == 0.0 and plant['min_subscribers'] == 4
+    assert plant['wait_for_nodes'] == ('hysteresis_observer,switching_controller,'
+                                       'current_driver,mre_run_monitor')
+    recorded = build_overrides(_args(), base, extra_readers=['bag_recorder'],
+                               monitor_subscribes=False)['plant_simulator']
+    assert recorded['min_subscribers'] == 4 and recorded['wait_for_nodes'] == (
+        'hysteresis_observer,switching_controller,current_driver,bag_recorder')
     with pytest.raises(ParameterError, match='no_such_gain'):
         build_overrides(_args(set=['no_such_gain=1']), base)
     with pytest.raises(ParameterError, match='substeps'):

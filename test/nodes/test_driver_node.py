@@ -333,7 +333,8 @@ def test_the_plant_applies_the_watchdogs_failsafe_current(ros):
     driver = ros.add(CurrentDriverNode(context=ros.context, parameter_overrides=[
         Parameter('watchdog_timeout', value=0.05), Parameter('failsafe_current', value=0.3)]))
     plant = ros.add(PlantSimulatorNode(context=ros.context, parameter_overrides=[
-        Parameter('min_subscribers', value=2), Parameter('startup_settle', value=0.0)]))
+        Parameter('min_subscribers', value=2), Parameter('startup_settle', value=0.0),
+        Parameter('wait_for_nodes', value='current_driver')]))
     force_pub = ros.helper.create_publisher(WrenchStamped, TOPICS['force'], command_qos())
     answering = {'on': True, 'n': 0}
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import pytest
 from rclpy.parameter import Parameter
 
+from mre_control.core.errors import ParameterError
+
 pytestmark = pytest.mark.ros
 
 DT_NS = 1_000_000
@@ -15,7 +17,7 @@ def _plant(ros, **overrides):
 
     from mre_control.nodes.common import TOPICS, command_qos, sensor_qos
     from mre_sim.nodes.plant_simulator import PlantSimulatorNode
-    settings = {'min_subscribers': 1, **overrides}
+    settings = {'min_subscribers': 1, 'wait_for_nodes': '', **overrides}
     node = ros.add(PlantSimulatorNode(
         context=ros.context,
         parameter_overrides=[Parameter(k, value=v) for k, v in settings.items()]))
@@ -189,3 +191,31 @@ def test_bad_road_option_refuses_to_start(ros):
     with pytest.raises(ParameterError, match='road'):
         PlantSimulatorNode(context=ros.context,
                            parameter_overrides=[Parameter('road', value='bumpiness=3')])
+
+
+def test_the_start_waits_for_the_named_readers_not_for_any_reader(ros):
+    """A reader of another program (here the test's helper node) meets the count but not
+    wait_for_nodes: the plant holds its first sample until the named node subscribes."""
+    from sensor_msgs.msg import JointState
+
+    from mre_control.nodes.common import TOPICS, command_qos, sensor_qos
+    from mre_sim.nodes.plant_simulator import PlantSimulatorNode
+    node = ros.add(PlantSimulatorNode(context=ros.context, parameter_overrides=[
+        Parameter('min_subscribers', value=1), Parameter('startup_settle', value=0.0),
+        Parameter('wait_for_nodes', value='expected_reader')]))
+    foreign = ros.collect(JointState, TOPICS['state'], sensor_qos(100))
+    ros.publisher(JointState, TOPICS['current'], command_qos())
+    assert ros.spin_until(lambda: node.state_pub.get_subscription_count() >= 1)
+    ros.spin_for(0.5)
+    assert not node.running and not foreign and node.missing_readers() == ['expected_reader']
+    ros.node('expected_reader').create_subscription(
+        JointState, TOPICS['state'], lambda m: None, sensor_qos(100))
+    assert ros.spin_until(lambda: len(foreign) > 0, 5.0), 'no first sample'
+    assert node.missing_readers() == [] and node.counters.get('startup_timeout', 0) == 0
+
+
+def test_a_malformed_reader_name_refuses_the_node(ros):
+    from mre_sim.nodes.plant_simulator import PlantSimulatorNode
+    with pytest.raises(ParameterError, match='wait_for_nodes'):
+        PlantSimulatorNode(context=ros.context, parameter_overrides=[
+            Parameter('wait_for_nodes', value='current_driver,not-a-node')])
