@@ -90,8 +90,8 @@ def replay_run(bag: Path, rate: float, topics: Sequence[str], domain_id: int,
     from mre_control.bag.schemas import qos_to_rclpy
     from mre_control.nodes.common import make_executor
     expected = len(read_bag(bag, topics=[suite.STATE], raw=True)[suite.STATE].log_ns)
-    env = local_dds_env(dict(os.environ))
-    env['ROS_DOMAIN_ID'] = str(domain_id)
+    local_dds_env(os.environ)          # this process's reader too: localhost discovery
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     context = Context()
     rclpy.init(context=context, domain_id=domain_id)
     got: list[tuple[int, int]] = []
