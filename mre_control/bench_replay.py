@@ -13,7 +13,6 @@ from __future__ import annotations
 import gc
 import os
 from pathlib import Path
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -22,6 +21,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from mre_control.bench_suite import stat
 from mre_control.domain import allocate_domain_id, local_dds_env
 
 RATES = (1.0, 2.0)
@@ -138,11 +138,6 @@ def replay_run(bag: Path, rate: float, topics: Sequence[str], domain_id: int,
     return out
 
 
-def _stat(values: Sequence[float]) -> dict[str, float]:
-    return {'median': statistics.median(values), 'min': min(values), 'max': max(values),
-            'n': len(values)}
-
-
 def run_replay(repeats: int = 5, rates: Sequence[float] = RATES,
                seconds: float = BAG_SECONDS) -> dict[str, Any]:
     """Every (topic set, rate) ``repeats`` times, round robin; each figure's median, min
@@ -157,7 +152,7 @@ def run_replay(repeats: int = 5, rates: Sequence[float] = RATES,
                 runs[f'{name}@{rate:g}'].append(
                     replay_run(bag, rate, TOPIC_SETS[name], lease.domain_id))
     return {'bag_seconds': seconds, 'runs': runs,
-            'summary': {key: {f: _stat([r[f] for r in rs]) for f in FIGURES}
+            'summary': {key: {f: stat(r[f] for r in rs) for f in FIGURES}
                         for key, rs in runs.items()}}
 
 
