@@ -328,6 +328,11 @@ def resolve_engine(engine: str) -> str:
     return engine
 
 
+def _named(samples: np.ndarray) -> dict[str, np.ndarray]:
+    """The columns of the C loop's ``(..., steps, len(COLUMNS))`` samples, by name (views)."""
+    return {name: samples[..., i] for i, name in enumerate(COLUMNS)}
+
+
 def _columns(rows, runs: int | None) -> dict[str, np.ndarray]:
     if runs is None:
         data = np.array(rows, dtype=float)
@@ -355,8 +360,7 @@ def simulate(cfg: SimulationConfig, progress: Callable[[int, int], None] | None 
     road = cfg.road() if road is None else road
     nodes = road_nodes(road, cfg.steps, cfg.dt, cfg.substeps)
     if engine == 'native':
-        out = NativeLoop(cfg).run(nodes, progress=progress)
-        columns = {name: out[:, i] for i, name in enumerate(COLUMNS)}
+        columns = _named(NativeLoop(cfg).run(nodes, progress=progress))
     else:
         columns = _columns(_closed_loop(cfg, nodes, SCALAR, progress), None)
     return SimResult(cfg, columns, run_metrics(columns), engine)
@@ -382,9 +386,8 @@ def _native_batch(cfg: SimulationConfig, roads: Sequence[Road],
             list(pool.map(lambda j: loop.run(road_nodes(chunk[j], cfg.steps, cfg.dt,
                                                         cfg.substeps), block[j]),
                           range(len(chunk))))
-            metrics = run_metrics({name: block[:, :, i].T for i, name in enumerate(COLUMNS)})
-            results += [SimResult(cfg, {name: block[j, :, i] for i, name in enumerate(COLUMNS)}
-                                  if keep_columns else {},
+            metrics = run_metrics({k: v.T for k, v in _named(block).items()})  # (steps, runs)
+            results += [SimResult(cfg, _named(block[j]) if keep_columns else {},
                                   {k: float(v[j]) for k, v in metrics.items()}, 'native')
                         for j in range(len(chunk))]
             if progress is not None:
