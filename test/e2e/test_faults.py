@@ -16,6 +16,7 @@ from typing import Any, Callable
 import numpy as np
 import psutil
 import pytest
+import yaml
 
 from mre_control.bag import suite as topics
 from mre_control.bag.reader import read_bag
@@ -286,11 +287,13 @@ def start_node(ros_env, tmp_path):
     modules = {e.name: e.module for e in NODES}
     started: list[tuple[subprocess.Popen, Any]] = []
 
-    def start(name: str, *params: str) -> subprocess.Popen:
+    def start(name: str, **params: Any) -> subprocess.Popen:
         argv = [sys.executable, '-m', modules[name], '--ros-args', '--params-file',
                 str(default_params_file())]
-        for p in params:
-            argv += ['-p', p]
+        if params:     # a node section of a params file: it beats the package's (-p not)
+            extra = tmp_path / f'{name}.params.yaml'
+            extra.write_text(yaml.safe_dump({name: {'ros__parameters': params}}))
+            argv += ['--params-file', str(extra)]
         log = open(tmp_path / f'{name}.log', 'wb')
         proc = subprocess.Popen(argv, env=ros_env, stdout=log, stderr=subprocess.STDOUT)
         proc.log_path = tmp_path / f'{name}.log'       # type: ignore[attr-defined]
@@ -316,7 +319,10 @@ def test_plant_kill_9_the_others_stay_up_and_report_stale_input(start_node, ros_
     ros_client.node.create_subscription(WrenchStamped, TOPICS['hysteresis'],
                                         lambda msg: None, sensor_qos(1))
     nodes = {name: start_node(name) for name in WATCHED}
-    plant = start_node('plant_simulator', 'duration:=0.0')   # waits for the three
+    # The plant waits for the three (by default only for the controller and the driver,
+    # which read the state whatever else runs).
+    plant = start_node('plant_simulator', duration=0.0, min_subscribers=len(WATCHED),
+                       wait_for_nodes=','.join(WATCHED))
     # The loop runs: every node has processed samples and reports fresh input.
     assert diags.spin_until(
         lambda: all(diags.value(n, 'samples') >= 200 for n in WATCHED), 40.0), \
@@ -348,7 +354,21 @@ def test_plant_kill_9_the_others_stay_up_and_report_stale_input(start_node, ros_
     for proc in nodes.values():
         proc.send_signal(signal.SIGINT)
     for name, proc in nodes.items():
-        assert proc.wait(15) == 0, (name, proc.log_path.read_text(errors='replace'))
+        assert _wait_or_dump(proc, 15.0) == 0, (name, proc.log_path.read_text(errors='replace'))
+
+
+def _wait_or_dump(proc: subprocess.Popen, timeout: float) -> int:
+    """The exit code; a process still running after ``timeout`` [s] prints its threads'
+    stacks into its log (SIGUSR1: the nodes' faulthandler) before the test fails."""
+    try:
+        return proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGUSR1)
+        time.sleep(1.0)
+        proc.kill()
+        proc.wait(10)
+        pytest.fail(f'{proc.args} did not stop within {timeout:g} s; its log, with its '
+                    f'stacks:\n{proc.log_path.read_text(errors="replace")}')
 
 
 # --- c: kill -9 the recorder ----------------------------------------------------------
