@@ -20,7 +20,7 @@ from .writer import BagWriter
 
 __all__ = ['IN_PROCESS_CHUNK_SIZE', 'RECORDER', 'BagWriter', 'TopicInfo', 'default_bag',
            'in_process_args', 'mcap_files', 'read_metadata', 'record_hook', 'repair_bag',
-           'run_samples', 'scan_mcap']
+           'run_messages', 'run_samples', 'scan_mcap']
 
 
 RECORDER = 'bag_recorder'
@@ -100,18 +100,29 @@ def in_process_args(argv: Sequence[str], node: str = RECORDER) -> list[str]:
 
 def run_samples(bag: Path, since_ns: int = 0):
     """The samples of the run recorded into ``bag`` from ``since_ns`` [ns since epoch]
-    on (:func:`mre_control.bag.samples.bag_samples`). A torn bag (the recorder was
-    killed) is read from a repaired copy, so the bag itself stays as the recorder left
-    it (``mre bag repair`` is the user's to run)."""
+    on, in a :class:`~mre_control.bag.samples.SampleStore` (:func:`run_messages`)."""
+    from .samples import SampleStore
+    store = SampleStore()
+    for key, stamp, row in run_messages(bag, since_ns):
+        store.add(key, stamp, row)
+    return store
+
+
+def run_messages(bag: Path, since_ns: int = 0):
+    """The messages of the run recorded into ``bag`` from ``since_ns`` [ns since epoch]
+    on, streamed (:func:`mre_control.bag.samples.bag_messages`). A torn bag (the
+    recorder was killed) is read from a repaired copy, so the bag itself stays as the
+    recorder left it (``mre bag repair`` is the user's to run)."""
     import shutil
     import tempfile
 
     from .repair import needs_repair
-    from .samples import bag_samples
+    from .samples import bag_messages
     if not needs_repair(bag):
-        return bag_samples(bag, since_ns)
+        yield from bag_messages(bag, since_ns)
+        return
     with tempfile.TemporaryDirectory(prefix='mre_bag_') as tmp:
         copy = Path(tmp) / bag.name
         shutil.copytree(bag, copy)
         repair_bag(copy)
-        return bag_samples(copy, since_ns)
+        yield from bag_messages(copy, since_ns)

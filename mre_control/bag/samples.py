@@ -19,7 +19,7 @@ import math
 import os
 from pathlib import Path
 import struct
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -188,7 +188,7 @@ class FixedLayout:
         return sec * 1_000_000_000 + nsec, [got[r] for r in self._rank]
 
 
-def _suite_layouts() -> dict[str, tuple[FixedLayout, tuple[int, ...]]]:
+def suite_layouts() -> dict[str, tuple[FixedLayout, tuple[int, ...]]]:
     """Store key -> the layout its node publishes, and which slots make the store's row."""
     ser = suite.serialize
 
@@ -211,15 +211,24 @@ def _suite_layouts() -> dict[str, tuple[FixedLayout, tuple[int, ...]]]:
 
 
 def bag_samples(path: os.PathLike | str, since_ns: int = 0) -> SampleStore:
-    """The suite's topics of a bag, streamed (one message at a time), keeping the
-    messages logged at or after ``since_ns`` [ns since epoch] (a bag continued over
-    several runs holds the earlier ones too). Messages of the nodes' own layout are read
-    with :class:`FixedLayout`; any other is deserialized and read by joint name."""
+    """The suite's topics of a bag in a :class:`SampleStore` (:func:`bag_messages`)."""
+    store = SampleStore()
+    for key, stamp, row in bag_messages(path, since_ns):
+        store.add(key, stamp, row)
+    return store
+
+
+def bag_messages(path: os.PathLike | str, since_ns: int = 0
+                 ) -> Iterator[tuple[str, int, list[float]]]:
+    """The suite's topics of a bag, streamed (one message at a time) as ``(store key,
+    header stamp [ns], row)``, keeping the messages logged at or after ``since_ns`` [ns
+    since epoch] (a bag continued over several runs holds the earlier ones too).
+    Messages of the nodes' own layout are read with :class:`FixedLayout`; any other is
+    deserialized and read by joint name."""
     from rosbags.highlevel import AnyReader
 
     from .schemas import typestore
-    store = SampleStore()
-    layouts = _suite_layouts()
+    layouts = suite_layouts()
     with AnyReader([Path(path)], default_typestore=typestore()) as reader:
         conns = [c for c in reader.connections if c.topic in BAG_TOPICS]
         for conn, log_ns, data in reader.messages(connections=conns):
@@ -230,7 +239,7 @@ def bag_samples(path: os.PathLike | str, since_ns: int = 0) -> SampleStore:
             fast = layout.read(data) if conn.msgtype == _TYPES[key] else None
             if fast is not None:
                 stamp, slots = fast
-                store.add(key, stamp, [slots[i] for i in picks])
+                yield key, stamp, [slots[i] for i in picks]
                 continue
             msg = reader.deserialize(data, conn.msgtype)
             values = suite.decode_columns(conn.topic, msg)
@@ -238,6 +247,4 @@ def bag_samples(path: os.PathLike | str, since_ns: int = 0) -> SampleStore:
             row = [values.get(n) for n in names]
             if any(v is None for v in row):
                 continue          # malformed for the suite: as the monitor, skip it
-            store.add(key, suite.stamp_ns(msg), row)
-    return store
-
+            yield key, suite.stamp_ns(msg), row

@@ -460,20 +460,18 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
     """The run itself in ``layout`` (:func:`run_layout`) on the CPUs of ``cpus``
     (:func:`run_cpu_plan`), on the domain of ``lease`` (see :func:`run_command`); the
     time series comes from ``bag`` when the run is recorded, else from the monitor."""
-    import numpy as np
     import rclpy
     from rclpy.context import Context
     from rclpy.signals import SignalHandlerOptions
 
     from mre_control.bag import RECORDER, in_process_args
+    from mre_control.bag.stream import TimeseriesWriter
     from mre_control.cli.progress import progress_printer
-    from mre_control.cli.simulate import write_run
-    from mre_control.core.metrics import run_metrics
     from mre_control.nodes.run_monitor import RunMonitorNode
     from mre_control.ros.cpus import RT_PRIORITY_ENV
     from mre_control.ros.process import apply_cpu_affinity, apply_rt_priority, make_executor
     from mre_control.runtime.suite import CONTROLLER, NODE_NAMES, NODES, PLANT, config_from_params
-    from mre_sim.simulation import COLUMNS, SimResult, metrics_table
+    from mre_sim.simulation import SimResult, metrics_table
 
     p = eff[PLANT]
     ov_path = out / 'params_overrides.yaml'
@@ -509,8 +507,13 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+    csv_path, part_path = out / 'timeseries.csv', out / PART_FILE
+    # unrecorded: the monitor writes timeseries.csv as the run goes; recorded: it is
+    # read from the bag after the run (and the part the monitor collects if the
+    # recorder dies goes to PART_FILE until then)
+    live = TimeseriesWriter(csv_path, rate) if bag is None else None
     monitor = RunMonitorNode(rate, lockstep=bool(p['lockstep']), collect=bag is None,
-                             producers=NODE_NAMES, context=ctx)
+                             producers=NODE_NAMES, sink=live, context=ctx)
     executor = make_executor(ctx)
     executor.add_node(monitor)
     procs: list[Process] = []
@@ -520,10 +523,15 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
     pids_path = out / 'pids.json'
 
     def write_pids() -> None:
-        """OUT/pids.json: name -> pid of the running instance (for tests and tools)."""
+        """OUT/pids.json: name -> pid of the running instance (for tests and tools);
+        a full disk leaves the last one (the run needs it not)."""
         tmp = pids_path.with_name(pids_path.name + '.tmp')
-        tmp.write_text(json.dumps({pr.name: pr.proc.pid for pr in procs}, indent=2) + '\n')
-        os.replace(tmp, pids_path)
+        try:
+            tmp.write_text(json.dumps({pr.name: pr.proc.pid for pr in procs}, indent=2)
+                           + '\n')
+            os.replace(tmp, pids_path)
+        except OSError as exc:
+            print(f'mre run: could not write {pids_path}: {exc.strerror}', file=sys.stderr)
 
     wall0 = time.monotonic()
     since_ns = time.time_ns()         # a continued --bag holds earlier runs before this
@@ -605,8 +613,10 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
                     if proc in loop_procs:
                         fatal = True
                     else:             # the loop does not need it: report it, go on
-                        if proc.name == RECORDER:
-                            monitor.start_collecting()    # the rest of the run from here
+                        if proc.name == RECORDER and live is None:
+                            # the rest of the run from here, into a part of its own
+                            live = TimeseriesWriter(part_path, rate, stamps=True)
+                            monitor.start_collecting(live)
                         print(f'mre run: {proc.name} exited with {exit_text(rc)}; the run '
                               'goes on without it (exit code 1 at the end)', file=sys.stderr)
             if fatal:
@@ -628,7 +638,9 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
                     died.append(proc.name)
             else:
                 proc.stop()
-        cols, summary = monitor.columns(_recorded(bag, since_ns, monitor.store))
+        monitor.finish()
+        if live is not None:
+            live.close()
         diagnostics = dict(monitor.diagnostics)
         executor.remove_node(monitor)
         executor.shutdown()
@@ -643,19 +655,24 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
         print(f'mre run: {name} exited with code {codes.get(name)}'
               f'{f" after {proc.signalled}" if proc.signalled else ""}; last lines of '
               f'{proc.log}:\n{proc.tail()}', file=sys.stderr)
+    writer = live if bag is None else _from_bag(bag, since_ns, live, csv_path, rate)
+    if bag is not None and part_path.exists():
+        part_path.unlink()
+    summary = writer.summary()
+    complete = summary.pop('complete_samples')
+    problems = _disk_problems(diagnostics, writer, csv_path)
     n = summary['samples']
     if n == 0:
         print('mre run: no samples were received (see the logs in '
               f'{logs})', file=sys.stderr)
-        return 1 if stop['reason'] != 'interrupted' else 130
+        for line in problems:
+            print(line, file=sys.stderr)
+        return 1 if stop['reason'] != 'interrupted' or problems else 130
+    from mre_control.cli.simulate import run_doc
     cfg = config_from_params(eff, duration=n / rate)
-    columns = {c: cols[c] for c in COLUMNS}
-    keys = ('t', 'xs', 'xu', 'acc_s', 'force_cmd', 'current')
-    complete = np.all([np.isfinite(columns[k]) for k in keys], axis=0)
-    metrics = run_metrics({k: v[complete] for k, v in columns.items()})
-    result = SimResult(cfg, columns, metrics)
-    write_run(result, out)
-    doc = json.loads((out / 'run.json').read_text())
+    metrics = writer.metrics.result()
+    result = SimResult(cfg, {}, metrics)
+    doc = run_doc(cfg, metrics)
     doc['suite'] = {
         'mode': mode, 'single_process': layout == 'single', 'layout': layout,
         'executor': os.environ.get('MRE_EXECUTOR', 'events'),
@@ -669,42 +686,87 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
                     'max': args.respawn_max},
         'restarts': restarts,
         'params_files': [str(base_path), str(ov_path)], 'overrides': overrides,
-        'complete_samples': int(complete.sum()), **summary,
+        'complete_samples': complete, **summary,
+        'watchdog_trips': watchdog_trips(diagnostics),
         'diagnostics': diagnostics,
     }
-    (out / 'run.json').write_text(json.dumps(doc, indent=2, default=_json_default) + '\n')
+    try:
+        (out / 'run.json').write_text(json.dumps(doc, indent=2, default=_json_default)
+                                      + '\n')
+    except OSError as exc:
+        problems.append(f'mre run: could not write {out / "run.json"}: {exc.strerror}')
     print(metrics_table({strategy: result}))
     print(_loop_line(summary, diagnostics, mode, n, steps))
     if restarts:
         print('restarts: ' + ', '.join(
             f'{r["node"]} at {r["t_s"]:g} s ({exit_text(r["exit_code"])})' for r in restarts))
     print(f'results in {out}')
-    if died:
+    for line in problems:
+        print(line, file=sys.stderr)
+    if died or problems:
         return 1
     return 130 if stop['reason'] == 'interrupted' else 0
 
 
-def _recorded(bag: Path | None, since_ns: int, live: Any) -> Any:
-    """The run's samples from its bag (None for an unrecorded run: the monitor has
-    them), followed by what the monitor collected itself after a recorder died."""
-    if bag is None:
-        return None
-    from mre_control.bag import run_samples
-    from mre_control.bag.samples import SampleStore
-    store = SampleStore()
+PART_FILE = 'timeseries.monitor.csv'
+"""What the monitor collects after a recorder died, until it is merged into
+timeseries.csv after the bag's part (then removed)."""
+
+
+def _from_bag(bag: Path, since_ns: int, part: Any, csv_path: Path, rate: float) -> Any:
+    """timeseries.csv of a recorded run, streamed: the run's samples from its bag, then
+    the rows the monitor collected itself after a recorder died (``part``, None if it
+    did not), those after the bag's last sample. Returns the writer (its figures)."""
+    from mre_control.bag import run_messages
+    from mre_control.bag.stream import RowAssembler, TimeseriesWriter, feed, read_part
+    writer = TimeseriesWriter(csv_path, rate)
+    assembler = RowAssembler(rate, writer)
     try:
-        store.extend(run_samples(bag, since_ns))
+        feed(assembler, run_messages(bag, since_ns))
     except Exception as exc:  # noqa: BLE001 - report it; the monitor's part still counts
         print(f'mre run: could not read the run from {bag}: {exc}', file=sys.stderr)
-    store.extend(live)
-    return store
+    assembler.finish()
+    if part is not None and part.path is not None and part.path.exists():
+        for stamp, row in read_part(part.path):
+            if writer.last_stamp is None or stamp > writer.last_stamp:
+                writer.add(stamp, row)
+    writer.close()
+    return writer
+
+
+def _disk_problems(diagnostics: Mapping[str, Any], writer: Any, csv_path: Path
+                   ) -> list[str]:
+    """One line for each output the run could not write: the bag (the recorder's
+    /diagnostics report a full disk) and timeseries.csv."""
+    from mre_control.bag import RECORDER
+    lines = []
+    rec = diagnostics.get(RECORDER, {})
+    if str(rec.get('disk_full', '')).lower() == 'true':
+        lines.append(f'mre run: {RECORDER}: {rec.get("message", "disk full")}')
+    if writer.error is not None:
+        lines.append(f'mre run: {csv_path}: {writer.error.strerror} after '
+                     f'{writer.rows_written} of {writer.samples} rows (the metrics above '
+                     'are of all of them)')
+    return lines
+
+
+def watchdog_trips(diagnostics: Mapping[str, Mapping[str, Any]]) -> dict[str, int]:
+    """Watchdog trips per node, from each node's last /diagnostics (``watchdog_trips``)."""
+    out = {}
+    for name, values in diagnostics.items():
+        if 'watchdog_trips' in values:
+            try:
+                out[name] = int(values['watchdog_trips'])
+            except (TypeError, ValueError):
+                pass
+    return out
 
 
 def _intake(monitor: Any) -> tuple[int, int]:
     """What the monitor has received of the run's samples (not the currents: a tripped
     watchdog keeps publishing them after the plant's end) and the plant's latest
     /diagnostics (a new dict per message)."""
-    return (monitor.store.total(exclude=('current',)),
+    return (sum(n for k, n in monitor.received.items() if k != 'current'),
             id(monitor.diagnostics.get('plant_simulator')))
 
 

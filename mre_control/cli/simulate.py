@@ -7,6 +7,7 @@ import json
 import math
 from pathlib import Path
 import sys
+from typing import Any, Mapping
 
 from mre_control.cli.progress import progress_printer
 from mre_control.core.controller import STRATEGIES
@@ -32,12 +33,18 @@ def write_run(result: SimResult, out: Path) -> None:
         data = [result.columns[c] for c in COLUMNS]
         for row in zip(*data):
             writer.writerow([repr(float(v)) for v in row])
-    metrics = {k: (None if isinstance(v, float) and math.isnan(v) else v)
-               for k, v in result.metrics.items()}
-    doc = {'metrics': metrics, **result.config.as_dict(),
-           'strategy': result.config.controller.strategy, 'engine': result.engine,
-           'units': 'SI (m, s, kg, N, A)', 'columns': list(COLUMNS)}
-    (out / 'run.json').write_text(json.dumps(doc, indent=2, sort_keys=False) + '\n')
+    (out / 'run.json').write_text(json.dumps(
+        run_doc(result.config, result.metrics, result.engine), indent=2, sort_keys=False)
+        + '\n')
+
+
+def run_doc(config: Any, metrics: Mapping[str, float], engine: str = 'python'
+            ) -> dict[str, Any]:
+    """run.json's content: the metrics (NaN as null) and every parameter of ``config``."""
+    clean = {k: (None if isinstance(v, float) and math.isnan(v) else v)
+             for k, v in metrics.items()}
+    return {'metrics': clean, **config.as_dict(), 'strategy': config.controller.strategy,
+            'engine': engine, 'units': 'SI (m, s, kg, N, A)', 'columns': list(COLUMNS)}
 
 
 def _simulate(args: argparse.Namespace) -> int:

@@ -17,37 +17,64 @@ separately, and a loaded lockstep run once lost the first 67 commands and curren
 way). A node's diagnostics reaching the monitor show that its participant has processed
 the monitor's reader announcements up to the /diagnostics reader, which come in order
 after the input readers, so its writers send to them too.
-Messages go into a :class:`~mre_control.bag.samples.SampleStore` (compact arrays); a
-repeated stamp (a lockstep re-send) keeps the first. Its readers keep a deep history
-(``depth``, 10000 samples), so a burst the monitor cannot follow at once (a lockstep run
-in one process steps at several kHz) waits in the reader queue instead of being dropped.
+Messages are taken as CDR bytes (raw readers of the node's control path: on the native
+transport a thread in C takes them in batches, :data:`BATCH_PERIOD`, with no rclpy
+message made), read with the nodes' fixed layouts
+(:class:`~mre_control.bag.samples.FixedLayout`, any other layout deserialized) and go to
+a :class:`~mre_control.bag.stream.RowAssembler`, which writes the rows out as they
+complete (``mre run`` gives it the timeseries.csv writer): nothing of the run is kept
+but the last few seconds. A repeated stamp (a lockstep re-send) keeps the first. Its
+readers keep a deep history (``depth``, 10000 samples), so a burst the monitor cannot
+follow at once (a lockstep run in one process steps at several kHz) waits in the reader
+queue instead of being dropped.
 """
 from __future__ import annotations
 
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
-import numpy as np
-from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState
 
-from mre_control.bag.samples import SampleStore, align_samples
+from mre_control.bag.samples import TOPIC_COLUMNS, suite_layouts
+from mre_control.bag.stream import RowAssembler, TimeseriesWriter
 from mre_control.nodes.specs import MONITOR_NODE
+from mre_control.ros.control_path.path import ControlPathNode
 from mre_control.ros.guard import read_state
 from mre_control.ros.stamps import stamp_to_ns
 from mre_control.ros.topics import TOPICS, command_qos, sensor_qos
 
+BATCH_PERIOD = 0.005
+"""Seconds the native readers let messages gather between takes (as the recorder's
+``batch_period``): a wake-up per message is what made the monitor cost most."""
 
-class RunMonitorNode(Node):
-    """Collects the run's /diagnostics (and, with ``collect``, its samples); see the
-    module doc."""
+
+def _decoders() -> dict[str, Callable[[Any], tuple | None]]:
+    """Store key -> the values of a deserialized message (None: malformed, skipped)."""
+    n_cs = len(TOPIC_COLUMNS['controller_state'])
+    return {
+        'state': read_state,
+        'accel': lambda m: (m.linear_acceleration.z,),
+        'truth': lambda m: (m.position[0], m.position[1]) if len(m.position) >= 2 else None,
+        'hysteresis': lambda m: (m.wrench.force.z,),
+        'force': lambda m: (m.wrench.force.z,),
+        'current': lambda m: (m.effort[0],) if len(m.effort) else None,
+        'controller_state': lambda m: (tuple(m.position) if len(m.position) == n_cs
+                                       else None),
+    }
+
+
+class RunMonitorNode(ControlPathNode):
+    """Collects the run's /diagnostics (and, with ``collect``, its samples into
+    ``sink``, a :class:`~mre_control.bag.stream.TimeseriesWriter`; by default one that
+    keeps the figures only); see the module doc."""
 
     def __init__(self, rate_hz: float = 1000.0, depth: int = 10000, lockstep: bool = False,
-                 collect: bool = True, producers: Iterable[str] = (), **kwargs: Any):
+                 collect: bool = True, producers: Iterable[str] = (), sink: Any = None,
+                 **kwargs: Any):
         super().__init__(MONITOR_NODE, **kwargs)
         self.rate_hz = rate_hz
-        self.store = SampleStore()
         self.diagnostics: dict[str, dict[str, str]] = {}
         self.depth = depth
         self.lockstep = lockstep
@@ -55,30 +82,60 @@ class RunMonitorNode(Node):
         self.producers = frozenset(producers)
         self.inputs: list[Any] = []
         self.state_sub = None
+        self.received = {key: 0 for key in TOPIC_COLUMNS}
+        self.assembler: RowAssembler | None = None
+        self.sink: Any = None
+        self._layouts = suite_layouts()
+        self._decode = _decoders()
+        self.path.take_in_batches(round(BATCH_PERIOD * 1e9))
         if collect:
-            self._subscribe_inputs()
+            self._start(sink)
         self.diagnostics_sub = self.create_subscription(
             DiagnosticArray, TOPICS['diagnostics'], self._on_diagnostics, 50)
 
-    def start_collecting(self) -> None:
-        """Collect from now on (the recorder died: the rest of the run comes from here)."""
+    def _start(self, sink: Any) -> None:
+        self.sink = sink if sink is not None else TimeseriesWriter(None, self.rate_hz)
+        self.assembler = RowAssembler(self.rate_hz, self.sink)
+        self._subscribe_inputs()
+
+    def start_collecting(self, sink: Any) -> None:
+        """Collect into ``sink`` from now on (the recorder died: the rest of the run
+        comes from here)."""
         if not self.collect:
             self.collect = True
-            self._subscribe_inputs()
+            with self.path.lock:
+                self._start(sink)
             self.subscribe_state()
+
+    def _reader(self, key: str, cls: Any, qos: Any) -> Any:
+        layout, picks = self._layouts[key]
+        decode = self._decode[key]
+        received = self.received
+
+        def on_message(data: bytes) -> None:
+            received[key] += 1
+            fast = layout.read(data)
+            if fast is not None:
+                stamp, slots = fast
+                self.assembler.add(key, stamp, [slots[i] for i in picks])
+                return
+            msg = deserialize_message(data, cls)
+            values = decode(msg)
+            if values is not None:
+                self.assembler.add(key, stamp_to_ns(msg.header.stamp), values)
+        sub = self.path.subscription(cls, TOPICS[key], on_message, qos, raw=True,
+                                     critical=False)
+        self.path.start()
+        return sub
 
     def _subscribe_inputs(self) -> None:
         sq = sensor_qos(self.depth, reliable=self.lockstep)
         cq = command_qos(self.depth)
         self.inputs += [
-            self.create_subscription(Imu, TOPICS['accel'], self._on_accel, sq),
-            self.create_subscription(JointState, TOPICS['truth'], self._on_truth, sq),
-            self.create_subscription(WrenchStamped, TOPICS['hysteresis'],
-                                     self._on_hysteresis, sq),
-            self.create_subscription(WrenchStamped, TOPICS['force'], self._on_force, cq),
-            self.create_subscription(JointState, TOPICS['current'], self._on_current, cq),
-            self.create_subscription(JointState, TOPICS['controller_state'],
-                                     self._on_cstate, cq),
+            self._reader('accel', Imu, sq), self._reader('truth', JointState, sq),
+            self._reader('hysteresis', WrenchStamped, sq),
+            self._reader('force', WrenchStamped, cq), self._reader('current', JointState, cq),
+            self._reader('controller_state', JointState, cq),
         ]
 
     def inputs_matched(self) -> bool:
@@ -93,43 +150,13 @@ class RunMonitorNode(Node):
     def subscribe_state(self) -> None:
         """Subscribe to the state (the last subscription the plant waits for)."""
         if self.state_sub is None and self.collect:
-            self.state_sub = self.create_subscription(
-                JointState, TOPICS['state'], self._on_state,
-                sensor_qos(self.depth, reliable=self.lockstep))
+            self.state_sub = self._reader('state', JointState,
+                                          sensor_qos(self.depth, reliable=self.lockstep))
 
     @property
     def waiting_for_inputs(self) -> bool:
         """True until the state subscription is made (never without ``collect``)."""
         return self.collect and self.state_sub is None
-
-    # -- callbacks ----------------------------------------------------------------------
-    def _on_state(self, msg: JointState) -> None:
-        sample = read_state(msg)
-        if sample is not None:
-            self.store.add('state', stamp_to_ns(msg.header.stamp), sample)
-
-    def _on_accel(self, msg: Imu) -> None:
-        self.store.add('accel', stamp_to_ns(msg.header.stamp),
-                       (msg.linear_acceleration.z,))
-
-    def _on_truth(self, msg: JointState) -> None:
-        if len(msg.position) >= 2:
-            self.store.add('truth', stamp_to_ns(msg.header.stamp),
-                           (msg.position[0], msg.position[1]))
-
-    def _on_hysteresis(self, msg: WrenchStamped) -> None:
-        self.store.add('hysteresis', stamp_to_ns(msg.header.stamp), (msg.wrench.force.z,))
-
-    def _on_force(self, msg: WrenchStamped) -> None:
-        self.store.add('force', stamp_to_ns(msg.header.stamp), (msg.wrench.force.z,))
-
-    def _on_current(self, msg: JointState) -> None:
-        if msg.effort:
-            self.store.add('current', stamp_to_ns(msg.header.stamp), (msg.effort[0],))
-
-    def _on_cstate(self, msg: JointState) -> None:
-        if len(msg.position) == len(self.store.topics['controller_state'].names):
-            self.store.add('controller_state', stamp_to_ns(msg.header.stamp), msg.position)
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -143,15 +170,17 @@ class RunMonitorNode(Node):
     def samples(self) -> int:
         """State samples so far: received (``collect``), else the plant's last report."""
         if self.collect:
-            return self.store.count('state')
+            return self.received['state']
         try:
             return int(self.diagnostics.get('plant_simulator', {}).get('sample', 0))
         except (TypeError, ValueError):
             return 0
 
-    def columns(self, store: SampleStore | None = None
-                ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """The run's time series in `mre simulate`'s COLUMNS (NaN where a message was
-        missed) and a summary of what was missed, from what the monitor received (or
-        ``store``, e.g. read from the run's bag)."""
-        return align_samples(self.store if store is None else store, self.rate_hz)
+    def finish(self) -> None:
+        """Take what the readers still hold, stop them and hand on every row held (the
+        run is over; call once, before the node is destroyed)."""
+        self.path.drain()
+        self.path.stop()
+        with self.path.lock:
+            if self.assembler is not None:
+                self.assembler.finish()

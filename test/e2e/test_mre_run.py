@@ -94,8 +94,16 @@ def test_lockstep_run_equals_simulate(run_mre, tmp_path, layout):
     assert doc['suite']['layout'] == {'split': 'split', 'single-process': 'single'}.get(key, key)
     for name in COLUMNS:
         np.testing.assert_array_equal(cols[name], reference.columns[name], err_msg=name)
-    # run.json writes NaN (a run that does not settle) as null, as `mre simulate` does
-    assert doc['metrics'] == {k: (None if v != v else v) for k, v in reference.metrics.items()}
+    # run.json writes NaN (a run that does not settle) as null, as `mre simulate` does;
+    # the run's metrics are running sums over the streamed rows (another order of the
+    # same additions as numpy's): equal to within a few ulp
+    want = reference.metrics
+    assert set(doc['metrics']) == set(want)
+    for k, v in want.items():
+        if v != v:
+            assert doc['metrics'][k] is None, k
+        else:
+            assert doc['metrics'][k] == pytest.approx(v, rel=1e-12), k
     assert doc['controller']['gains']['k_sliding'] == 20.0
 
 

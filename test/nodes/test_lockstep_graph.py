@@ -21,7 +21,8 @@ CASES = {
 }
 
 
-def _run(ros, plant: dict, controller: dict, duration: float = 0.5):
+def _run(ros, tmp_path, plant: dict, controller: dict, duration: float = 0.5):
+    from mre_control.bag.stream import TimeseriesWriter
     from mre_control.nodes.run_monitor import RunMonitorNode
     from mre_control.runtime.suite import (
         CONTROLLER,
@@ -38,7 +39,8 @@ def _run(ros, plant: dict, controller: dict, duration: float = 0.5):
     if controller.get('strategy') == 'passive':
         overrides[PLANT]['initial_current'] = controller['passive_current']
     params = effective_params([read_params_file(default_params_file()), overrides])
-    monitor = ros.add(RunMonitorNode(1000.0, context=ros.context))
+    writer = TimeseriesWriter(tmp_path / 'timeseries.csv', 1000.0)
+    monitor = ros.add(RunMonitorNode(1000.0, sink=writer, context=ros.context))
     nodes = {}
     for entry in NODES:
         values = params[entry.name]
@@ -50,16 +52,26 @@ def _run(ros, plant: dict, controller: dict, duration: float = 0.5):
     plant_node = nodes[PLANT]
     assert ros.spin_until(lambda: plant_node.finished, timeout=30.0)
     ros.spin_for(0.1)
-    return params, plant_node, monitor.columns()
+    monitor.finish()
+    writer.close()
+    return params, plant_node, writer
 
 
 @pytest.mark.parametrize('case', sorted(CASES))
-def test_lockstep_graph_equals_simulate(ros, case):
+def test_lockstep_graph_equals_simulate(ros, tmp_path, case):
+    """... and what the monitor streamed to timeseries.csv, and its running metrics,
+    equal the offline run's columns and run_metrics."""
+    from mre_control.core.metrics import run_metrics
     from mre_control.runtime.suite import config_from_params
     from mre_sim.simulation import COLUMNS, simulate
     plant, controller = CASES[case]
-    params, plant_node, (cols, summary) = _run(ros, plant, controller)
+    params, plant_node, writer = _run(ros, tmp_path, plant, controller)
     reference = simulate(config_from_params(params))
+    summary = writer.summary()
+    table = np.loadtxt(tmp_path / 'timeseries.csv', delimiter=',', skiprows=1)
+    cols = {name: table[:, i] for i, name in enumerate(COLUMNS)}
+    with open(tmp_path / 'timeseries.csv') as fh:
+        assert fh.readline().strip().split(',') == list(COLUMNS)
     assert summary['samples'] == 500 and summary['state_gaps'] == 0
     assert not any(summary['missing'].values()), summary
     assert plant_node.counters['timeouts'] == 0
@@ -69,3 +81,8 @@ def test_lockstep_graph_equals_simulate(ros, case):
     assert np.max(np.abs(reference.columns['xs'])) > 1e-5
     if controller.get('strategy') != 'passive':
         assert np.ptp(reference.columns['current']) > 0.1
+    want = run_metrics(reference.columns)
+    got = writer.metrics.result()
+    for key, value in want.items():
+        np.testing.assert_allclose(got[key], value, rtol=1e-12, equal_nan=True,
+                                   err_msg=key)
