@@ -21,6 +21,14 @@ crash, :func:`mre_control.bag.repair.repair_bag` rebuilds the files' summaries a
 
 Split: like ``ros2 bag record --max-bag-size/--max-bag-duration``, a new file is started
 before a message that would take the current file past the limit.
+
+Full disk: the file's blocks are reserved ahead of its end (``fallocate``, a step at a
+time), always enough to close the open chunk and write the summary, footer and
+metadata. A message the disk has no room for raises :class:`~.files.DiskFull` before
+anything of it is written (:attr:`BagWriter.disk_full`); :meth:`BagWriter.close` then
+finishes the file with everything before it (it opens without repair) and gives the
+unused reserve back. Where the file system cannot reserve, a full disk is an OSError
+from the write, and the file needs ``mre bag repair``.
 """
 from __future__ import annotations
 
@@ -39,11 +47,13 @@ from mcap.records import Message, MessageIndex
 from mcap.writer import Writer as _McapWriter
 
 from . import schemas
-from .files import COMPRESSION, LIBRARY, _Sink, file_index
+from .files import COMPRESSION, LIBRARY, DiskFull, _Sink, file_index
 from .metadata import ROS_DISTRO, FileInfo, TopicInfo, build_metadata, dump_yaml, write_metadata
 
 DEFAULT_CHUNK_SIZE = 768 * 1024
 """Chunk size [bytes], the C++ mcap writer's (and so rosbag2's) default."""
+RESERVE_STEP = 1 << 20
+"""Bytes reserved on disk ahead of what is written, at least (one call per step)."""
 MESSAGE_OVERHEAD = 31
 """Bytes an MCAP message record adds to its payload (opcode, length, header fields)."""
 _MESSAGE_HEAD = struct.Struct('<BQHIQQ')     # opcode, length, channel, sequence, times
@@ -119,11 +129,44 @@ class _File:
         self.schema_ids: dict[str, int] = {}
         self.channel_ids: dict[str, int] = {}
         self.pending = 0           # bytes in the open chunk (approximate)
+        self.pending_messages = 0
         self.chunk_opened = 0.0    # monotonic time of the open chunk's first message
+        self.chunks = 0            # chunks written
+        self.record_bytes = 0      # schema and channel records (the summary repeats them)
+        self.extra_reserve = 0     # the closing metadata record and metadata.yaml [bytes]
         for topic in topics:
             self.add_topic(topic)
 
+    def room_needed(self, more: int = 0) -> int:
+        """The file offset up to which room must be there to take a message of ``more``
+        bytes and still close the file: the open chunk and its message indexes (with
+        compression's worst case), then the summary (the schema and channel records
+        again, a chunk index per chunk, statistics, offsets, footer) and
+        :attr:`extra_reserve` [bytes]. An upper bound."""
+        nch = len(self.channel_ids) + 1
+        chunk = (self.pending + more + MESSAGE_OVERHEAD + 16 * (self.pending_messages + 1)
+                 + 15 * nch + 128)
+        chunk += chunk // 64 + 1024
+        summary = (self.record_bytes + (self.chunks + 1) * (96 + 10 * nch) + 1024
+                   + 20 * nch + self.extra_reserve)
+        return self.sink.tell() + chunk + summary
+
+    def make_room(self, more: int = 0, step: int = 0) -> None:
+        """Reserve the room :meth:`room_needed` names (``step`` bytes beyond it where
+        the disk has them, so a reservation is made once per ``step``); DiskFull if the
+        disk has not even that."""
+        need = self.room_needed(more)
+        sink = self.sink
+        if need <= sink.allocated:
+            return
+        if not ((step and sink.reserve(need + step)) or sink.reserve(need)):
+            raise DiskFull(self.path)
+
     def add_topic(self, topic: TopicInfo) -> None:
+        record = (len(topic.name) + len(topic.type) + len(topic.schema_text)
+                  + len(schemas.qos_yaml(topic.offered_qos_profiles)) + 256)
+        self.make_room(2 * record)
+        self.record_bytes += record
         if topic.type not in self.schema_ids:
             self.schema_ids[topic.type] = self.mcap.register_schema(
                 topic.type, topic.schema_encoding, topic.schema_text.encode('utf-8'))
@@ -137,15 +180,21 @@ class _File:
         return self.sink.tell() + self.pending
 
     def write(self, topic: str, data: bytes, log_time: int, publish_time: int,
-              sequence: int) -> None:
+              sequence: int, step: int = 0) -> None:
+        """Add one message; DiskFull (nothing written) if there would be no room left
+        to close the file after it (reserved ``step`` bytes at a time)."""
+        if self.sink.reserving:
+            self.make_room(len(data), step)
         if not self.pending:
             self.chunk_opened = time.monotonic()
         before = self.sink.tell()
         self.mcap.add_message(self.channel_ids[topic], log_time, data, publish_time, sequence)
         if self.sink.tell() != before:       # the chunk was closed and written
-            self.pending = 0
+            self.pending = self.pending_messages = 0
+            self.chunks += 1
         else:
             self.pending += len(data) + MESSAGE_OVERHEAD
+            self.pending_messages += 1
         info = self.info
         if info.message_count == 0:
             info.start_ns = info.end_ns = log_time
@@ -155,9 +204,11 @@ class _File:
         info.message_count += 1
 
     def flush(self) -> None:
+        if self.pending:
+            self.chunks += 1
         self.mcap.flush()
         self.sink.flush()
-        self.pending = 0
+        self.pending = self.pending_messages = 0
 
     def close(self, serialized_metadata: str) -> None:
         self.mcap.add_metadata('rosbag2', {'serialized_metadata': serialized_metadata})
@@ -216,6 +267,9 @@ class BagWriter:
         self.topics: dict[str, TopicInfo] = {}
         self.files: list[FileInfo] = []
         self.repaired = None
+        self.disk_full = False
+        """True once a message was refused for want of room (:class:`DiskFull`): the
+        file can still be closed, with everything written before it."""
         self._next_index = 0
         if self.path.exists() and any(self.path.iterdir()):
             if not append:
@@ -253,6 +307,9 @@ class BagWriter:
         self._file = _File(self.path / name, self.topics.values(), self.compression,
                            self.chunk_size, self.fsync)
         self.files.append(self._file.info)
+        self._file.extra_reserve = self._closing_bytes()
+        if self._file.sink.reserving:
+            self._file.make_room()
         self.write_metadata()
 
     def add_topic(self, name: str, msgtype: str, *,
@@ -276,8 +333,15 @@ class BagWriter:
             schema_encoding=encoding, schema_text=text)
         self.topics[name] = topic
         assert self._file is not None
+        self._file.extra_reserve = self._closing_bytes()
         self._file.add_topic(topic)
         return topic
+
+    def _closing_bytes(self) -> int:
+        """Room the closing of a file takes beyond its summary [bytes]: the rosbag2
+        metadata record in it and metadata.yaml beside it (each the YAML of the
+        metadata, which grows a little as the counts do)."""
+        return 2 * len(dump_yaml(self.metadata())) + 4096
 
     # -- writing ------------------------------------------------------------------------
     def write(self, topic: str, data: bytes, log_time: int, publish_time: int | None = None,
@@ -289,8 +353,13 @@ class BagWriter:
         if self._must_split(f, len(data), log_time):
             self.split()
             f = self._file
-        f.write(topic, data, log_time, log_time if publish_time is None else publish_time,
-                sequence)
+        try:
+            f.write(topic, data, log_time,
+                    log_time if publish_time is None else publish_time, sequence,
+                    step=max(self.chunk_size, RESERVE_STEP))
+        except DiskFull:
+            self.disk_full = True
+            raise
         self.topics[topic].message_count += 1
         if self.flush_interval and f.pending and \
                 time.monotonic() - f.chunk_opened >= self.flush_interval:

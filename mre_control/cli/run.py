@@ -535,6 +535,7 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
 
     wall0 = time.monotonic()
     since_ns = time.time_ns()         # a continued --bag holds earlier runs before this
+    disk_full_line: list[str | None] = [None]    # the recorder's report of a full disk
     try:
         if layout == 'single':
             # the recorder joins the suite's process: the loop's messages reach it
@@ -577,6 +578,11 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
                 monitor.subscribe_state()
             if progress is not None and monitor.samples:
                 progress(min(monitor.samples, steps), steps)
+            if disk_full_line[0] is None:
+                disk_full_line[0] = _disk_full_reported(monitor.diagnostics)
+                if disk_full_line[0]:
+                    print(f'mre run: {disk_full_line[0]}; the run goes on without recording '
+                          '(exit code 1 at the end)', file=sys.stderr)
             now = time.monotonic()
             for proc in procs:
                 if proc.name in codes:
@@ -591,7 +597,9 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
                 rc = proc.poll()
                 if rc is None:
                     continue
-                if proc is main_proc and rc == 0:
+                if proc is main_proc and (rc == 0 or (rc == 1 and layout == 'single'
+                                                      and disk_full_line[0])):
+                    # (in one process the recorder's exit 1 for a full disk is the suite's)
                     codes[proc.name] = rc
                     finished = True
                 elif args.respawn and proc is not main_proc and proc.attempt < args.respawn_max:
@@ -634,7 +642,9 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
             elif proc.name not in codes or proc.poll() is None:
                 rc = proc.stop()
                 codes[proc.name] = rc
-                if rc != 0 and proc.name not in died:
+                # (a recorder that reported a full disk exits 1: said once, below)
+                expected = rc == 1 and proc.name == RECORDER and disk_full_line[0]
+                if rc != 0 and proc.name not in died and not expected:
                     died.append(proc.name)
             else:
                 proc.stop()
@@ -665,8 +675,8 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
     if n == 0:
         print('mre run: no samples were received (see the logs in '
               f'{logs})', file=sys.stderr)
-        for line in problems:
-            print(line, file=sys.stderr)
+        if problems:
+            print('mre run: ' + '; '.join(problems), file=sys.stderr)
         return 1 if stop['reason'] != 'interrupted' or problems else 130
     from mre_control.cli.simulate import run_doc
     cfg = config_from_params(eff, duration=n / rate)
@@ -694,15 +704,15 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
         (out / 'run.json').write_text(json.dumps(doc, indent=2, default=_json_default)
                                       + '\n')
     except OSError as exc:
-        problems.append(f'mre run: could not write {out / "run.json"}: {exc.strerror}')
+        problems.append(f'{out / "run.json"} not written ({exc.strerror})')
     print(metrics_table({strategy: result}))
     print(_loop_line(summary, diagnostics, mode, n, steps))
     if restarts:
         print('restarts: ' + ', '.join(
             f'{r["node"]} at {r["t_s"]:g} s ({exit_text(r["exit_code"])})' for r in restarts))
     print(f'results in {out}')
-    for line in problems:
-        print(line, file=sys.stderr)
+    if problems:                      # one line for what could not be written
+        print('mre run: ' + '; '.join(problems), file=sys.stderr)
     if died or problems:
         return 1
     return 130 if stop['reason'] == 'interrupted' else 0
@@ -736,18 +746,25 @@ def _from_bag(bag: Path, since_ns: int, part: Any, csv_path: Path, rate: float) 
 
 def _disk_problems(diagnostics: Mapping[str, Any], writer: Any, csv_path: Path
                    ) -> list[str]:
-    """One line for each output the run could not write: the bag (the recorder's
+    """What the run could not write, a phrase each: the bag (the recorder's
     /diagnostics report a full disk) and timeseries.csv."""
-    from mre_control.bag import RECORDER
-    lines = []
-    rec = diagnostics.get(RECORDER, {})
-    if str(rec.get('disk_full', '')).lower() == 'true':
-        lines.append(f'mre run: {RECORDER}: {rec.get("message", "disk full")}')
+    parts = []
+    full = _disk_full_reported(diagnostics)
+    if full:
+        parts.append(full)
     if writer.error is not None:
-        lines.append(f'mre run: {csv_path}: {writer.error.strerror} after '
-                     f'{writer.rows_written} of {writer.samples} rows (the metrics above '
-                     'are of all of them)')
-    return lines
+        parts.append(f'{csv_path}: {writer.error.strerror} after {writer.rows_written} of '
+                     f'{writer.samples} rows (the metrics are of all of them)')
+    return parts
+
+
+def _disk_full_reported(diagnostics: Mapping[str, Any]) -> str | None:
+    """The recorder's line on a full disk from its /diagnostics, or None."""
+    from mre_control.bag import RECORDER
+    rec = diagnostics.get(RECORDER, {})
+    if str(rec.get('disk_full', '')).lower() != 'true':
+        return None
+    return f'{RECORDER}: {rec.get("message", "disk full")}'
 
 
 def watchdog_trips(diagnostics: Mapping[str, Mapping[str, Any]]) -> dict[str, int]:

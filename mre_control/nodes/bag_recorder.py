@@ -52,6 +52,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from mre_control.bag import suite
 from mre_control.bag.schemas import full_type, qos_from_rclpy
+from mre_control.bag.stream import disk_full
 from mre_control.bag.writer import BagWriter
 from mre_control.ros.control_path.path import ControlPathNode
 from mre_control.ros.diagnostics import StatusMessage
@@ -97,13 +98,13 @@ def request_qos(offers: list[Any], depth: int) -> QoSProfile:
 class _Topic:
     __slots__ = ('name', 'type', 'sub', 'received', 'stored', 'dropped', 'lost', 'offers',
                  'reliable', 'registered', 'track_gaps', 'last_stamp', 'min_delta', 'gaps',
-                 'reordered')
+                 'reordered', 'not_recorded')
 
     def __init__(self, name: str, msgtype: str):
         self.name = name
         self.type = msgtype
         self.sub = None
-        self.received = self.stored = self.dropped = self.lost = 0
+        self.received = self.stored = self.dropped = self.lost = self.not_recorded = 0
         self.offers: list[dict[str, Any]] = []
         self.reliable = False
         self.registered = False
@@ -183,6 +184,10 @@ class BagRecorder(ControlPathNode):
         self._now: Callable[[], int] = (
             (lambda: self.get_clock().now().nanoseconds) if p['use_sim_time'] else time.time_ns)
         self._closed = False
+        self.disk_full: str | None = None   # the line that says so, once the disk is full
+        self.exit_code = 0
+        self._first_state: int | None = None    # header stamps of the state stored [ns]
+        self._last_state = 0
         self._diag_pub = self.create_publisher(DiagnosticArray, suite.DIAGNOSTICS, 10)
         self._diag_message = StatusMessage(self.get_fully_qualified_name())
         # Nodes to hear on /diagnostics before the state is subscribed (see the parameter)
@@ -394,14 +399,50 @@ class BagRecorder(ControlPathNode):
 
     def _store(self, message: tuple[int, int, _Topic, bytes]) -> None:
         log_time, publish_time, topic, data = message
+        if self.disk_full is not None:
+            topic.not_recorded += 1
+            return
         try:
             if not topic.registered:     # first message of an early subscription
                 self._register(topic)
             self.writer.write(topic.name, data, log_time, publish_time=publish_time)
+        except OSError as exc:
+            if not disk_full(exc):
+                topic.dropped += 1
+                return
+            topic.not_recorded += 1
+            self._on_disk_full(exc)
+            return
         except Exception:  # noqa: BLE001 - count it, keep recording the rest
             topic.dropped += 1
             return
         topic.stored += 1
+        if topic.name == suite.STATE and len(data) >= 12:
+            sec, nsec = _STAMP.unpack_from(data, 4)
+            stamp = sec * 1_000_000_000 + nsec
+            if self._first_state is None:
+                self._first_state = stamp
+            self._last_state = stamp
+
+    def _on_disk_full(self, exc: OSError) -> None:
+        """Stop recording for good: close the bag with everything written so far (the
+        writer kept room for that), say so once, report it on /diagnostics, exit 1 at
+        the end. The subscriptions stay, their messages are counted (not_recorded)."""
+        stored = self.writer.message_count
+        try:
+            self.writer.close()
+            closed = 'closed'
+        except OSError as err:        # (a file system that cannot reserve room)
+            closed = f'not closed ({err.strerror}: mre bag repair recovers it)'
+        until = ''
+        if self._first_state is not None:
+            span = (self._last_state - self._first_state) / 1e9
+            until = f'; the bag holds everything up to t={span:.3f} s of {suite.STATE}'
+
+        self.disk_full = (f'disk full at {exc.filename or self.writer.path} after '
+                          f'{stored} messages{until}; bag {closed}')
+        self.exit_code = 1
+        self.get_logger().error(self.disk_full)
 
     def _write_pending(self) -> None:
         """After a round (``path.after_round``): what the readers gave, in log-time
@@ -440,6 +481,10 @@ class BagRecorder(ControlPathNode):
         if any(totals.values()):
             level = DiagnosticStatus.WARN
             message = ', '.join(f'{k}={v}' for k, v in totals.items() if v)
+        if self.disk_full is not None:
+            level, message = DiagnosticStatus.ERROR, self.disk_full
+            values['disk_full'] = 'true'
+            values['not_recorded'] = str(sum(t.not_recorded for t in self.topics.values()))
         self._diag_pub.publish(self._diag_message.cdr(self, level, message, values))
 
     # -- shutdown -----------------------------------------------------------------------
@@ -453,12 +498,13 @@ class BagRecorder(ControlPathNode):
                 if t.sub is not None:
                     self.destroy_subscription(t.sub)     # (False for a native reader)
                     t.sub = None
-                if not t.registered:        # subscribed early, never got a message
+                if not t.registered and self.disk_full is None:   # early, no message
                     try:
                         self._register(t)
                     except Exception:  # noqa: BLE001 - the context may be gone already
                         self.writer.add_topic(t.name, t.type)
-            self.writer.close()
+            if self.disk_full is None:
+                self.writer.close()
             total = sum(t.stored for t in self.topics.values())
             self.get_logger().info(f'closed {self.writer.path}: {total} messages stored')
         return self.writer.metadata()
