@@ -45,6 +45,12 @@ _TYPES = {key: suite.TOPICS[topic][0] for topic, key in BAG_TOPICS.items()}
 """Store key -> the message type the suite publishes on it."""
 
 
+def series_columns() -> tuple[str, ...]:
+    """The columns of timeseries.csv (``simulation.COLUMNS``)."""
+    from mre_sim.simulation import COLUMNS
+    return tuple(COLUMNS)
+
+
 class TopicSamples:
     """One topic's messages in arrival order: header stamps [ns] and value columns."""
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from mre_control.core.running import RunningMetrics
 
-from .samples import TOPIC_COLUMNS
+from .samples import TOPIC_COLUMNS, series_columns
 
 ROW_COLUMNS_EXTRA = ('applied_current',)
 """Columns of a row beyond ``simulation.COLUMNS``: the current the plant held over the
@@ -43,8 +43,7 @@ FLUSH_ROWS = 1000
 
 def row_columns() -> tuple[str, ...]:
     """The columns of an assembled row: ``simulation.COLUMNS`` + :data:`ROW_COLUMNS_EXTRA`."""
-    from mre_sim.simulation import COLUMNS
-    return tuple(COLUMNS) + ROW_COLUMNS_EXTRA
+    return series_columns() + ROW_COLUMNS_EXTRA
 
 
 def disk_full(exc: BaseException) -> bool:
@@ -72,7 +71,7 @@ class TimeseriesWriter:
     def __init__(self, path: os.PathLike | str | None, rate_hz: float,
                  stamps: bool = False,
                  opener: Callable[[Path], Any] | None = None):
-        from mre_sim.simulation import COLUMNS
+        COLUMNS = series_columns()
         self.path = None if path is None else Path(path)
         self.rate_hz = float(rate_hz)
         self.dt_ns = int(round(1e9 / self.rate_hz))

@@ -193,14 +193,17 @@ def run_bench(out: Path, repeats: int | None = 5, *, offline_part: bool = True,
 
 def run_soak_bench(out: Path, seconds: float = 600.0, interval: float = 5.0,
                    runs_dir: Path | None = None,
-                   command: Sequence[str] | None = None) -> dict[str, Any]:
-    """``mre bench --soak``: one long real-time run; print the summary, write JSON."""
+                   command: Sequence[str] | None = None, record: bool = True
+                   ) -> dict[str, Any]:
+    """``mre bench --soak``: one long real-time run (recording, or not); print the
+    summary, write JSON."""
     from mre_control.bench import suite as bs
     machine = machine_info()
     print(_header(machine))
     jitter = measure_jitter(float(DEFAULTS['jitter_duration']))
-    print(f'soak: starting {seconds:g} s at 1000 Hz with recording (one line a minute)')
-    soak = bs.run_soak(seconds, interval, runs_dir=runs_dir)
+    print(f'soak: starting {seconds:g} s at 1000 Hz '
+          f'{"with" if record else "without"} recording (one line a minute)')
+    soak = bs.run_soak(seconds, interval, runs_dir=runs_dir, record=record)
     result = {'machine': machine, 'command': list(command if command is not None
                                                   else sys.argv),
               'date': time.strftime('%Y-%m-%d %H:%M:%S %z'), 'machine_jitter': jitter,

@@ -52,8 +52,11 @@ MONITOR = 'monitor'
 """Name of the ``mre run`` process itself (it hosts the run monitor node)."""
 RUN_TIMEOUT_EXTRA = 120.0
 """Seconds a run may take beyond its duration (start-up, discovery, writing) [s]."""
-RSS_FLAT_MB_PER_MIN = 0.5
-"""Soak: a second-half RSS slope below this [MB/min] is reported as flat."""
+RSS_FLAT_MB_PER_HOUR = 1.0
+"""Soak: an RSS slope after the warm-up at most this [MB/hour] is reported as flat."""
+SOAK_WARMUP_S = 60.0
+"""Soak: seconds of the loop left out of the RSS slope (imports settle, pools and
+queues fill), at most half of the loop."""
 MB = 1024.0 * 1024.0
 
 
@@ -470,7 +473,11 @@ def run_figures(doc: Mapping[str, Any], procs: Mapping[str, Mapping[str, Any]],
         return sum(vals) if vals else None
 
     lost_known = [v for v in lost.values() if v is not None]
+    trips = {name: int(_num(v.get('watchdog_trips')) or 0)
+             for name, v in suite.get('diagnostics', {}).items() if 'watchdog_trips' in v}
     return {
+        'watchdog_trips': sum(trips.values()) if trips else None,
+        'watchdog_trips_by_node': trips,
         'latency_ms': latency,
         'steps': steps, 'samples': samples, 'missed_periods': missed, 'late_currents': late,
         'missed_pct': 100.0 * missed / base if base else None,
@@ -712,7 +719,7 @@ MAIN_COLUMNS = (
     ('p99.9 ms', 'latency_ms.p999'), ('max ms', 'latency_ms.max'),
     ('missed+late %', 'missed_late_pct'), ('lost % (worst topic)', 'lost_max_pct'),
     ('CPU % loop', 'cpu_loop_total_pct'), ('CPU % life', 'cpu_total_pct'),
-    ('RSS MB', 'rss_total_mb'),
+    ('RSS MB', 'rss_total_mb'), ('watchdog trips', 'watchdog_trips'),
 )
 
 
@@ -816,7 +823,8 @@ def _progress_line(i: int, total: int, rep: int, rec: Mapping[str, Any]) -> str:
     lat = f['latency_ms']
     return head + (f'p50 {g(lat["p50"], " ms")}, p99 {g(lat["p99"], " ms")}, missed+late '
                    f'{g(f["missed_late_pct"], " %")}, lost {g(f["lost_max_pct"], " %")}, '
-                   f'CPU loop {g(f["cpu_loop_total_pct"], " %")}')
+                   f'CPU loop {g(f["cpu_loop_total_pct"], " %")}, watchdog trips '
+                   f'{g(f.get("watchdog_trips"), "")}')
 
 
 def run_suite(configs: Sequence[SuiteConfig], repeats: int = 5, duration: float = 5.0,
@@ -895,7 +903,7 @@ def soak_figures(procs: Mapping[str, Mapping[str, Any]],
     """Memory, CPU and latency over time of a soak run.
 
     Per process: RSS first / last / peak [MB], the least-squares RSS slope over the
-    second half of the loop [MB/min], CPU [% of one core] over the loop and per
+    loop after :data:`SOAK_WARMUP_S` [MB/hour], CPU [% of one core] over the loop and per
     sampling interval. Latency: the plant's per-window (about 1 s) p50 / p99 from
     /diagnostics, as a series and summarised per half of the run.
     """
@@ -907,17 +915,18 @@ def soak_figures(procs: Mapping[str, Mapping[str, Any]],
         t = [s[0] for s in series]
         rss = [s[2] / MB for s in series]
         lo, hi = window if window else (t[0], t[-1])
-        mid = lo + 0.5 * (hi - lo)
-        half = [(a, b) for a, b in zip(t, rss) if mid <= a <= hi]
-        k = slope([a / 60.0 for a, _ in half], [b for _, b in half]) if len(half) >= 2 else None
+        warm = lo + min(SOAK_WARMUP_S, 0.5 * (hi - lo))
+        after = [(a, b) for a, b in zip(t, rss) if warm <= a <= hi]
+        k = (slope([a / 3600.0 for a, _ in after], [b for _, b in after])
+             if len(after) >= 2 else None)
         cpu_series = [((ta + tb) / 2 - lo, 100.0 * (cb - ca) / (tb - ta))
                       for (ta, ca, _), (tb, cb, _) in zip(series, series[1:]) if tb > ta]
         spent = cpu_in_window(series, lo, hi)
         out['processes'][name] = {
             'rss_first_mb': rss[0], 'rss_last_mb': rss[-1], 'rss_peak_mb': max(rss),
-            'rss_slope_second_half_mb_per_min': k,
+            'rss_slope_mb_per_hour': k, 'rss_slope_from_s': warm - lo,
             'rss_trend': None if k is None else (
-                'flat' if abs(k) < RSS_FLAT_MB_PER_MIN else 'grows' if k > 0 else 'shrinks'),
+                'flat' if abs(k) <= RSS_FLAT_MB_PER_HOUR else 'grows' if k > 0 else 'shrinks'),
             'cpu_loop_pct': 100.0 * spent / (hi - lo) if spent is not None and hi > lo
             else None,
             'cpu_series_pct': cpu_series,
@@ -942,10 +951,11 @@ def soak_figures(procs: Mapping[str, Mapping[str, Any]],
 
 def run_soak(seconds: float = 600.0, interval: float = 5.0, rate_hz: float = GOAL_RATE,
              runs_dir: Path | None = None, env: Mapping[str, str] | None = None,
-             log: Callable[[str], None] = print) -> dict[str, Any]:
-    """One real-time run at ``rate_hz`` with recording for ``seconds``, sampled every
-    ``interval`` s (RSS and CPU per process; the plant's latency from /diagnostics)."""
-    cfg = SuiteConfig(rate_hz)
+             log: Callable[[str], None] = print, record: bool = True) -> dict[str, Any]:
+    """One real-time run at ``rate_hz`` (recording, or not) for ``seconds``, sampled
+    every ``interval`` s (RSS and CPU per process; the plant's latency from
+    /diagnostics)."""
+    cfg = SuiteConfig(rate_hz, record=record)
     env = suite_env(cfg.executor, env, cfg.rt_priority, cfg.transport)
     for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE'):
         os.environ[key] = env[key]            # the listener must be on the run's domain
@@ -974,7 +984,7 @@ def run_soak(seconds: float = 600.0, interval: float = 5.0, rate_hz: float = GOA
         listener.close()
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
-    return {'seconds': seconds, 'interval_s': interval, 'rate_hz': rate_hz,
+    return {'seconds': seconds, 'interval_s': interval, 'rate_hz': rate_hz, 'record': record,
             'runs_dir': None if tmp else str(base), 'loadavg_start': load0,
             'loadavg_end': os.getloadavg(), 'run': rec, 'soak': figs,
             'diagnostics_received': len(listener.records)}
@@ -985,17 +995,18 @@ def format_soak(result: Mapping[str, Any]) -> str:
     figs = result['soak']
     rows = []
     for name, p in figs['processes'].items():
-        k = p['rss_slope_second_half_mb_per_min']
-        # (the monitor reads the bag after the run: its last sample includes that)
-        note = ' (then reads the run from the bag)' if name == MONITOR else ''
+        k = p['rss_slope_mb_per_hour']
         rows.append([name, f'{p["rss_first_mb"]:.1f}', f'{p["rss_last_mb"]:.1f}',
-                     f'{p["rss_peak_mb"]:.1f}', 'n/a' if k is None else f'{k:+.3f}',
-                     f'{p["rss_trend"]}{note}',
+                     f'{p["rss_peak_mb"]:.1f}', 'n/a' if k is None else f'{k:+.2f}',
+                     f'{p["rss_trend"]}',
                      'n/a' if p['cpu_loop_pct'] is None else f'{p["cpu_loop_pct"]:.1f}'])
-    out = [f'soak: {result["seconds"]:g} s at {result["rate_hz"]:g} Hz, recording, sampled '
-           f'every {result["interval_s"]:g} s',
+    warm = next((p['rss_slope_from_s'] for p in figs['processes'].values()), SOAK_WARMUP_S)
+    out = [f'soak: {result["seconds"]:g} s at {result["rate_hz"]:g} Hz, '
+           f'{"recording" if result.get("record", True) else "not recording"}, sampled '
+           f'every {result["interval_s"]:g} s; RSS slope from {warm:g} s of the loop on '
+           f'(flat: at most {RSS_FLAT_MB_PER_HOUR:g} MB/hour)',
            markdown_table(['process', 'RSS first MB', 'RSS last MB', 'RSS peak MB',
-                           'RSS slope 2nd half MB/min', 'trend', 'CPU % loop'], rows)]
+                           'RSS slope MB/hour', 'trend', 'CPU % loop'], rows)]
     lat = figs['latency']
     if 'first_half' in lat:
         out.append('\nplant latency sample -> current applied, per ~1 s window '

@@ -34,8 +34,11 @@ def _bench(args: argparse.Namespace) -> int:
             raise ParameterError('--soak', args.soak,
                                  'used without --offline, --suite, --floor and --replay')
         run_soak_bench(Path(args.out or 'out/soak.json'), args.soak, args.soak_interval,
-                       runs_dir, command=['mre', *sys.argv[1:]])
+                       runs_dir, command=['mre', *sys.argv[1:]],
+                       record=not args.soak_no_record)
         return 0
+    if args.soak_no_record:
+        raise ParameterError('--soak-no-record', True, 'used with --soak')
     executors = args.executors.split(',') if args.executors else None
     if executors and any(e not in EXECUTORS for e in executors):
         raise ParameterError('--executors', args.executors, f'a list of {EXECUTORS}')
@@ -78,6 +81,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     bench.add_argument('--soak', nargs='?', type=float, const=600.0, default=None,
                        metavar='SECONDS', help='one long real-time run at 1 kHz with '
                                                'recording (default 600 s); nothing else')
+    bench.add_argument('--soak-no-record', action='store_true',
+                       help='soak: the run without recording (the monitor collects and '
+                            'streams timeseries.csv itself)')
     bench.add_argument('--soak-interval', type=float, default=5.0, metavar='SECONDS',
                        help='soak: seconds between samples of memory, CPU and latency')
     bench.add_argument('--quick', action='store_true',

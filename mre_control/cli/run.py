@@ -97,9 +97,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                                         'ws://127.0.0.1:PORT (default 8765; docs/live.md)')
     p.add_argument('--rt-priority', type=_rt_priority, default=None, metavar='N',
                    help='SCHED_FIFO priority 1..99 for the plant, controller and driver '
-                        '(the other processes, this one included, get nice -10); needs '
-                        'CAP_SYS_NICE or root, else a warning and normal scheduling '
-                        '(default: $MRE_RT_PRIORITY, else off)')
+                        '(the other processes, this one included, get SCHED_FIFO 1), and '
+                        'mlockall; needs CAP_SYS_NICE or root, else one warning and normal '
+                        'scheduling; 0: normal scheduling (default: $MRE_RT_PRIORITY, '
+                        'else 50)')
     p.add_argument('--cpus', type=_cpus, default=None, metavar='auto|none|LOOP[/SIDE]',
                    help='CPUs of the loop\'s processes (plant, controller, driver) and of '
                         'the rest, such as 1/0; auto: the loop on one CPU and the rest on '
@@ -172,6 +173,23 @@ def run_cpu_plan(args: argparse.Namespace, layout: str, rate_hz: float,
     rt_priority = (args.rt_priority if args.rt_priority is not None
                    else env_rt_priority(environ))
     return resolve_plan(text, os.sched_getaffinity(0), rate_hz, layout, rt_priority)
+
+
+def _rt_fallback(args: argparse.Namespace) -> None:
+    """Real time where permitted (``--rt-priority``, else ``$MRE_RT_PRIORITY``, else
+    :data:`~mre_control.ros.cpus.DEFAULT_RT_PRIORITY`): where this process may not use
+    SCHED_FIFO, one warning, and the run goes on with normal scheduling (``--rt-priority
+    0`` for every process, so none of them warns again)."""
+    from mre_control.ros.process import rt_permitted
+    prio = args.rt_priority if args.rt_priority is not None else env_rt_priority(os.environ)
+    if prio <= 0:
+        return
+    why = rt_permitted(prio)
+    if why is not None:
+        print(f'mre run: warning: SCHED_FIFO priority {prio} not permitted ({why}): the '
+              'loop runs with normal scheduling (docs/reliability.md, "Real-time '
+              'scheduling"; --rt-priority 0 runs so without this warning)', file=sys.stderr)
+        args.rt_priority = 0
 
 
 def _non_negative_int(text: str) -> int:
@@ -286,7 +304,11 @@ def build_overrides(args: argparse.Namespace, base: dict[str, dict[str, Any]],
 
 # --- processes ------------------------------------------------------------------------
 def _parent_death_signal() -> None:  # pragma: no cover - runs in the child
-    """Children get SIGTERM if `mre run` itself dies (Linux), so no node is orphaned."""
+    """Children get SIGTERM if `mre run` itself dies (Linux), so no node is orphaned;
+    and SIGINT/SIGTERM wait, blocked, until the node's package can take them (a stop
+    while the interpreter starts is then a clean exit too: ros.early)."""
+    from mre_control.ros.early import block_stop_signals
+    block_stop_signals()
     try:
         import ctypes
         ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
@@ -438,6 +460,7 @@ def run_command(args: argparse.Namespace) -> int:
     rate = float(p['rate_hz'])
     steps = int(round(p['duration'] * rate))
     config_from_params(eff, duration=p['duration'] or 1.0)   # refuse bad settings early
+    _rt_fallback(args)
     try:
         cpus = run_cpu_plan(args, layout, rate, os.environ)
     except ValueError as exc:
@@ -468,7 +491,7 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
     from mre_control.bag.stream import TimeseriesWriter
     from mre_control.cli.progress import progress_printer
     from mre_control.nodes.run_monitor import RunMonitorNode
-    from mre_control.ros.cpus import RT_PRIORITY_ENV
+    from mre_control.ros.cpus import DEFAULT_RT_PRIORITY, RT_PRIORITY_ENV
     from mre_control.ros.process import apply_cpu_affinity, apply_rt_priority, make_executor
     from mre_control.runtime.suite import CONTROLLER, NODE_NAMES, NODES, PLANT, config_from_params
     from mre_sim.simulation import SimResult, metrics_table
@@ -478,6 +501,8 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
     env = _env(out, lease.domain_id)
     if args.rt_priority is not None:
         env[RT_PRIORITY_ENV] = str(args.rt_priority)
+    elif RT_PRIORITY_ENV not in env:
+        env[RT_PRIORITY_ENV] = str(DEFAULT_RT_PRIORITY)
     env[CPUS_ENV] = cpus.spec() if cpus is not None else 'none'
     apply_rt_priority(env, control_path=False, background=True)   # the monitor: off the loop
     apply_cpu_affinity(env, control_path=False)

@@ -24,7 +24,9 @@ that a valid force command has arrived within ``watchdog_timeout``; if not, it
 publishes ``failsafe_current`` at every check until commands return, stamped with the
 newest state sample the driver has seen (the plant applies a current only for a sample
 it has published: one stamped with the driver's clock would be ahead of the plant's
-newest sample and refused as stale), and /diagnostics goes WARN (``watchdog``: trips).
+newest sample and refused as stale), and /diagnostics goes WARN (``watchdog_trips``:
+trips so far; ``mre run`` puts them in run.json, ``suite.watchdog_trips``). A trip is
+logged once, at WARN, with the count so far, at most every WATCHDOG_LOG_PERIOD.
 It is armed by the first valid force command, so a loop that has not started yet (the
 plant waiting for its subscribers, the passive strategy's initial current) is left
 alone. In lockstep it is off: the plant waits for each current by design, and its
@@ -62,6 +64,9 @@ from mre_control.ros.parameters import ACCEPTED, declare_specs, group, overlay, 
 from mre_control.ros.process import run_nodes
 from mre_control.ros.stamps import now_ns
 from mre_control.ros.topics import COIL_NAMES, TOPICS, command_qos, sensor_qos
+
+WATCHDOG_LOG_PERIOD = 5.0
+"""Seconds between log lines about watchdog trips [s] (every trip is counted)."""
 
 
 class DriverSettings:
@@ -160,9 +165,14 @@ class CurrentDriverNode(ControlPathNode):
             return
         if not was:
             self.stats.count('watchdog_trips')
-            self.get_logger().error(
+            trips = self.stats.totals['watchdog_trips']
+            # once per trip, at most once per WATCHDOG_LOG_PERIOD, with the count: a
+            # loaded machine trips it many times a second (each counted on /diagnostics)
+            self.get_logger().warning(
                 f'watchdog: no force command for {guard.params.watchdog_timeout:g} s; '
-                f'commanding failsafe_current={guard.params.failsafe_current} A')
+                f'commanding failsafe_current={guard.params.failsafe_current} A '
+                f'({trips} trip{"s" if trips != 1 else ""} so far)',
+                throttle_duration_sec=WATCHDOG_LOG_PERIOD)
         self._publish(self._failsafe_stamp(t), current)
 
     def _failsafe_stamp(self, now: int) -> int:
@@ -285,7 +295,8 @@ class CurrentDriverNode(ControlPathNode):
         guard = self.guard
         assert guard is not None        # made by the first state sample, before any match
         if guard.tripped:
-            self.get_logger().info('watchdog: force commands are back')
+            self.get_logger().info('watchdog: force commands are back',
+                                   throttle_duration_sec=WATCHDOG_LOG_PERIOD)
         wanted = float(inverse_current(u, x, v, s.nominal, s.i_max, self.last_current))
         current = guard.command(wanted, self._now(stamp))
         self._publish(stamp, current)

@@ -33,10 +33,16 @@ CPUS_ENV = 'MRE_CPUS'
 RT_PRIORITY_ENV = 'MRE_RT_PRIORITY'
 """Environment variable: SCHED_FIFO priority (1-99) for the processes on the control
 path (plant, controller, driver, the single-process suite). The suite's other processes
-(observer, recorder, bridge, the run monitor) stay under the normal scheduler at nice
-``ros.process.SIDE_NICE``, so they still beat ordinary load but never preempt the loop.
-Unset or 0: normal scheduling for the loop, and SCHED_BATCH for those (see
-``ros.process.apply_rt_priority``, which applies it and refuses a malformed value)."""
+(observer, recorder, bridge, the run monitor) go under SCHED_FIFO at
+``ros.process.SIDE_RT_PRIORITY`` (1), or nice ``ros.process.SIDE_NICE`` where that is
+refused, so they beat ordinary load but never preempt the loop.
+Unset: :data:`DEFAULT_RT_PRIORITY`. 0: normal scheduling for the loop, and SCHED_BATCH
+for those (see ``ros.process.apply_rt_priority``, which applies it and refuses a
+malformed value)."""
+DEFAULT_RT_PRIORITY = 50
+"""SCHED_FIFO priority of the loop's processes when ``$MRE_RT_PRIORITY`` is unset: as
+ros2_control's controller_manager, real time where permitted (with one warning and
+normal scheduling where not); ``MRE_RT_PRIORITY=0`` turns it off."""
 AUTO, NONE = 'auto', 'none'
 AUTO_MAX_RATE_HZ = 1000.0
 """``auto`` pins the loop up to this control rate [Hz] (above, one CPU is too few)."""
@@ -91,10 +97,10 @@ def each_thread(call: Callable[[int], Any]) -> None:
 
 
 def env_rt_priority(environ: Mapping[str, str]) -> int:
-    """``$RT_PRIORITY_ENV`` as ``auto`` reads it: 0 if unset or malformed (the nodes
-    refuse a malformed one, with the reason)."""
+    """``$RT_PRIORITY_ENV`` as ``auto`` reads it: :data:`DEFAULT_RT_PRIORITY` if unset,
+    0 if malformed (the nodes refuse a malformed one, with the reason)."""
     try:
-        return int(environ.get(RT_PRIORITY_ENV, '').strip() or 0)
+        return int(environ.get(RT_PRIORITY_ENV, '').strip() or DEFAULT_RT_PRIORITY)
     except ValueError:
         return 0
 

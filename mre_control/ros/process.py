@@ -30,11 +30,13 @@ from rclpy.node import Node
 from mre_control.core.errors import ParameterError
 from mre_control.ros.cpus import (
     CPUS_ENV,
+    DEFAULT_RT_PRIORITY,
     RT_PRIORITY_ENV,
     each_thread,
     format_cpu_list,
     parse_plan,
 )
+from mre_control.ros.loop_gc import LoopGc, loop_gc_mode
 
 EXECUTORS = ('events', 'single')
 EXIT_GRACE = 5.0
@@ -89,17 +91,26 @@ def _stopping(wait: float = 1.0, signalled: threading.Event | None = None) -> bo
 
 
 SIDE_NICE = -10
-"""Nice value of the processes off the control path when MRE_RT_PRIORITY is set. (Under
-SCHED_FIFO at a lower priority, the run monitor received only 10-20 % of the state
-samples; at nice -10, 35-70 %: see docs/benchmarks.md.)"""
+"""Nice value of the processes off the control path under a real-time loop where
+SCHED_FIFO is refused to them."""
+
+
+SIDE_RT_PRIORITY = 1
+"""SCHED_FIFO priority of the processes off the control path when the loop has one:
+below the loop, above all ordinary load. At nice -10 instead, the recorder and the
+monitor took in 40-75 % of the state samples of a 20 s run on the loaded 2-core VM
+(the loop at FIFO 50 and other jobs: load 7-12); at FIFO 1, all of them, and the loop
+missed fewer periods too (docs/benchmarks.md, "Long runs")."""
 
 
 def apply_rt_priority(environ: Mapping[str, str] = os.environ,
                       control_path: bool = True, background: bool = False) -> int:
     """Put every thread of this process (and those it starts afterwards: call it before
     ``rclpy.init`` so the DDS threads inherit it) under SCHED_FIFO at the priority
-    ``$MRE_RT_PRIORITY`` (``control_path``), or at nice :data:`SIDE_NICE` (otherwise);
-    return the priority set (the nice value off the control path), 0 if none.
+    ``$MRE_RT_PRIORITY`` (default :data:`DEFAULT_RT_PRIORITY`; ``control_path``, with
+    :func:`lock_memory`), or under SCHED_FIFO at :data:`SIDE_RT_PRIORITY`, else at nice
+    :data:`SIDE_NICE` (otherwise); return the priority set (off the control path: the
+    FIFO priority, or the nice value), 0 if none.
 
     Without ``$MRE_RT_PRIORITY``, a ``background`` process (off the loop: the observer,
     the recorder, the bridge, the run monitor) goes under SCHED_BATCH, which needs no
@@ -113,10 +124,7 @@ def apply_rt_priority(environ: Mapping[str, str] = os.environ,
     Raises ValueError for a value outside 0..99. Without the privilege (CAP_SYS_NICE or
     an RLIMIT_RTPRIO) it warns on stderr and leaves the process as it was: a run must
     not fail because it could not get real-time priority."""
-    text = environ.get(RT_PRIORITY_ENV, '').strip()
-    if not text:
-        _normal_scheduling(batch=background)
-        return 0
+    text = environ.get(RT_PRIORITY_ENV, '').strip() or str(DEFAULT_RT_PRIORITY)
     try:
         prio = int(text)
     except ValueError:
@@ -129,6 +137,12 @@ def apply_rt_priority(environ: Mapping[str, str] = os.environ,
         return 0
     try:
         if not control_path:
+            try:        # below the loop, above everything else: it cannot be starved
+                each_thread(lambda tid: os.sched_setscheduler(
+                    tid, os.SCHED_FIFO, os.sched_param(SIDE_RT_PRIORITY)))
+                return SIDE_RT_PRIORITY
+            except OSError:
+                pass
             each_thread(lambda tid: os.setpriority(os.PRIO_PROCESS, tid, SIDE_NICE))
             return SIDE_NICE
         each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO,
@@ -136,9 +150,47 @@ def apply_rt_priority(environ: Mapping[str, str] = os.environ,
     except (OSError, AttributeError) as exc:
         what = 'SCHED_FIFO' if control_path else f'nice {SIDE_NICE}'
         print(f'warning: {RT_PRIORITY_ENV}={prio}: {what} refused ({exc}); running '
-              'with normal scheduling', file=sys.stderr)
+              f'with normal scheduling (needs CAP_SYS_NICE or an RLIMIT_RTPRIO >= {prio}; '
+              f'{RT_PRIORITY_ENV}=0 runs so without this warning)', file=sys.stderr)
+        _normal_scheduling(batch=background)
         return 0
+    lock_memory()
     return prio
+
+
+def rt_permitted(prio: int) -> str | None:
+    """None if this process may put a thread under SCHED_FIFO at ``prio``, else the
+    reason (tried on the calling thread, then put back as it was)."""
+    try:
+        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+    except (OSError, AttributeError) as exc:
+        return str(exc)
+    os.sched_setscheduler(0, policy, param)
+    return None
+
+
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+
+
+def lock_memory() -> bool:
+    """``mlockall(MCL_CURRENT | MCL_FUTURE)``: the loop's pages stay in RAM (a page
+    fault on a paged-out page is a stall no priority prevents), as ros2_control's
+    ``lock_memory``; False, with one warning, where not permitted (RLIMIT_MEMLOCK,
+    CAP_IPC_LOCK)."""
+    import ctypes
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) == 0:
+            return True
+        err = ctypes.get_errno()
+    except (OSError, AttributeError) as exc:
+        err, text = 0, str(exc)
+    else:
+        text = os.strerror(err)
+    print(f'warning: mlockall refused ({text}); the loop\'s memory may be paged out',
+          file=sys.stderr)
+    return False
 
 
 def _normal_scheduling(batch: bool) -> None:
@@ -196,7 +248,7 @@ def freeze_start_up_objects() -> None:
 
 
 def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | None = None,
-              stop_hooks: bool = False, control_path: bool = False,
+              stop_hooks: bool = True, control_path: bool = False,
               background: bool = False) -> int:
     """``main()`` of the suite's executables: init, build the nodes, spin them on one
     executor, shut down cleanly; return the exit code.
@@ -211,11 +263,14 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
     :func:`apply_rt_priority`, :func:`apply_cpu_affinity`); ``background``: off the
     loop, under SCHED_BATCH without real-time priority.
 
-    ``stop_hooks``: a node's ``on_shutdown()`` must still publish (the driver's fail-safe
-    current). rclpy's handlers shut the context down before any Python code runs, so
-    instead SIGINT/SIGTERM set a flag that ends the spin loop; ``on_shutdown`` then runs
-    on a live context and the context is shut down afterwards. A second signal
-    interrupts the clean-up (EXIT_GRACE still bounds it).
+    ``stop_hooks`` (the default): SIGINT/SIGTERM set a flag that ends the spin loop, so a
+    node's ``on_shutdown()`` still publishes on a live context (the driver's fail-safe
+    current), and the context is shut down afterwards (rclpy's own handlers shut it
+    down before any Python code runs). A signal at any moment is a clean stop with exit
+    code 0: while the process imports (:mod:`mre_control.ros.early` notes it), while it
+    starts (no further node is built) or while it runs. A second signal interrupts the
+    clean-up (EXIT_GRACE still bounds it); after the clean-up, signals are ignored.
+    ``stop_hooks=False``: rclpy's handlers.
     """
     try:                # `kill -USR1 <pid>` prints every thread's stack (a hung node)
         import faulthandler
@@ -223,17 +278,11 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
         faulthandler.register(signal.SIGUSR1, all_threads=True)
     except (AttributeError, ValueError, RuntimeError):
         pass
-    try:
-        apply_rt_priority(control_path=control_path, background=background)
-        apply_cpu_affinity(control_path=control_path)
-    except ValueError as exc:
-        print(f'error: {exc}', file=sys.stderr)
-        return 2
+    import signal
+
+    from mre_control.ros import early
     signalled: threading.Event | None = None
     if stop_hooks:
-        import signal
-
-        from rclpy.signals import SignalHandlerOptions
         signalled = threading.Event()
 
         def _on_signal(signum: int, frame: Any) -> None:
@@ -241,17 +290,31 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
                 raise KeyboardInterrupt
             signalled.set()
 
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, _on_signal)
+        if early.received:           # stopped while it was importing: a clean stop
+            return 0
+    try:
+        gc_mode = loop_gc_mode() if control_path else 'python'
+        apply_rt_priority(control_path=control_path, background=background)
+        apply_cpu_affinity(control_path=control_path)
+    except ValueError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
+    if stop_hooks:
+        from rclpy.signals import SignalHandlerOptions
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     else:
         rclpy.init(args=args)
     nodes: list[Node] = []
     executor = None
+    loop_gc: LoopGc | None = None
     code = 0
     try:
         try:
             for factory in factories:
+                if signalled is not None and signalled.is_set():
+                    return code     # stopped while starting: nothing more to build
                 nodes.append(factory())
         except (ParameterError, ParameterException, ValueError) as exc:
             print(f'error: {exc}', file=sys.stderr)
@@ -265,6 +328,12 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
         for node in nodes:
             executor.add_node(node)
         freeze_start_up_objects()
+        if gc_mode == 'controlled' and nodes:
+            # one collector for the process, on a loop node (its control path and
+            # its /diagnostics), else the first
+            loop_gc = LoopGc(next((n for n in nodes if getattr(n, 'path', None) and
+                                   isinstance(getattr(getattr(n, 'stats', None), 'totals',
+                                                      None), dict)), nodes[0]))
         try:
             spin_nodes(executor, nodes,
                        should_stop=signalled.is_set if signalled is not None else None)
@@ -302,6 +371,8 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
             steps += [lambda n=n: executor.remove_node(n) for n in nodes]
             steps.append(executor.shutdown)
         steps += [n.destroy_node for n in nodes] + [rclpy.try_shutdown]
+        if loop_gc is not None:
+            steps.append(loop_gc.stop)
         for step in steps:
             if step is None:
                 continue
@@ -310,4 +381,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str] | Non
             except (Exception, KeyboardInterrupt):  # noqa: BLE001 - shutting down anyway
                 pass
         guard.cancel()
+        if stop_hooks:       # done: a late second signal must not turn exit 0 into -2
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, signal.SIG_IGN)
     return code

@@ -291,7 +291,9 @@ def test_soak_figures_memory_slope_cpu_and_latency_over_time():
     diag.append((t0 + 5, 'current_driver', {'latency_p50_ms': '99'}))
     s = bs.soak_figures(procs, diag, (t0, t0 + 120.0))
     rec = s['processes']['bag_recorder']
-    assert rec['rss_slope_second_half_mb_per_min'] == pytest.approx(3.0)   # 0.5 MB / 10 s
+    # after the warm-up (60 s of the 120 s loop): 0.5 MB / 10 s = 180 MB/hour
+    assert rec['rss_slope_mb_per_hour'] == pytest.approx(180.0)
+    assert rec['rss_slope_from_s'] == pytest.approx(60.0)
     assert rec['rss_trend'] == 'grows' and rec['rss_first_mb'] == pytest.approx(50.0)
     assert rec['cpu_loop_pct'] == pytest.approx(20.0)
     plant = s['processes']['plant_simulator']
@@ -303,7 +305,8 @@ def test_soak_figures_memory_slope_cpu_and_latency_over_time():
     assert lat['second_half']['window_p99_ms']['median'] == 4.0
     text = bs.format_soak({'seconds': 120, 'rate_hz': 1000.0, 'interval_s': 10.0,
                            'soak': s, 'run': {'ok': True}})
-    assert '| bag_recorder | 50.0 | 56.0 | 56.0 | +3.000 | grows | 20.0 |' in text
+    assert '| bag_recorder | 50.0 | 56.0 | 56.0 | +180.00 | grows | 20.0 |' in text
+    assert 'RSS slope from 60 s of the loop on' in text
     assert 'second_half' in text
 
 

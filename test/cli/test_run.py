@@ -29,13 +29,15 @@ def test_single_process_and_another_layout_are_refused(capsys):
 
 
 @pytest.mark.parametrize('argv, env, spec', [
-    ([], {}, '1/0'),                                         # auto
+    ([], {}, None),                    # auto under the default SCHED_FIFO 50: unpinned
+    (['--rt-priority', '0'], {}, '1/0'),                     # auto, normal scheduling
+    ([], {'MRE_RT_PRIORITY': '0'}, '1/0'),
     ([], {'MRE_CPUS': '0/1'}, '0/1'),                        # the environment's
     (['--cpus', '1/'], {'MRE_CPUS': '0/1'}, '1/'),           # the option beats it
     (['--cpus', 'none'], {}, None),
-    (['--rt-priority', '50'], {}, None),                     # auto under SCHED_FIFO
+    (['--rt-priority', '50'], {'MRE_RT_PRIORITY': '0'}, None),   # the option beats it
     ([], {'MRE_RT_PRIORITY': '50'}, None),
-    (['--layout', 'single'], {}, None),
+    (['--layout', 'single', '--rt-priority', '0'], {}, None),
     (['--rt-priority', '50', '--cpus', '1/0'], {}, '1/0'),   # asked for: pinned anyway
 ])
 def test_the_cpu_plan_from_its_options(monkeypatch, argv, env, spec):

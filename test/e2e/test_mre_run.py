@@ -37,7 +37,7 @@ def test_real_time_run_closes_the_loop(run_mre, tmp_path):
     doc, cols = _read(out)
     suite = doc['suite']
     assert suite['end'] == 'finished' and suite['died'] == []
-    plan = auto_plan(os.sched_getaffinity(0), 1000.0, 'nodes')     # --cpus auto
+    plan = _auto_plan()                                             # --cpus auto
     assert suite['cpus']['plan'] == (plan.spec() if plan else 'none'), suite['cpus']
     assert set(suite['exit_codes'].values()) == {0}
     # every node reported on /diagnostics
@@ -107,10 +107,21 @@ def test_lockstep_run_equals_simulate(run_mre, tmp_path, layout):
     assert doc['controller']['gains']['k_sliding'] == 20.0
 
 
+def _auto_plan():
+    """``--cpus auto``'s plan for a 1 kHz run here: none under the real-time default
+    (SCHED_FIFO 50 where permitted), else the loop on one CPU."""
+    from mre_control.ros.cpus import env_rt_priority
+    from mre_control.ros.process import rt_permitted
+    prio = env_rt_priority(os.environ)
+    if prio and rt_permitted(prio) is not None:
+        prio = 0                                  # the fallback: normal scheduling
+    return auto_plan(os.sched_getaffinity(0), 1000.0, 'nodes', prio)
+
+
 def _assert_pinned_as_planned(out):
     """Every thread of the run's processes on the CPUs of ``--cpus auto``'s plan: the
     loop's (plant, controller, driver) on one CPU, the observer and recorder on the rest."""
-    plan = auto_plan(os.sched_getaffinity(0), 1000.0, 'nodes')
+    plan = _auto_plan()
     if plan is None:
         return                                          # one CPU: nothing is pinned
     pids = json.loads((out / 'pids.json').read_text())

@@ -144,7 +144,7 @@ def test_rt_priority_is_applied_or_refused_with_a_warning():
     import sys
 
     from mre_control.ros.process import apply_rt_priority
-    assert apply_rt_priority({}) == 0 and apply_rt_priority({'MRE_RT_PRIORITY': '0'}) == 0
+    assert apply_rt_priority({'MRE_RT_PRIORITY': '0'}) == 0
     for bad in ('abc', '100', '-1'):
         with pytest.raises(ValueError, match='MRE_RT_PRIORITY'):
             apply_rt_priority({'MRE_RT_PRIORITY': bad})
@@ -180,10 +180,11 @@ def test_processes_off_the_control_path_take_a_higher_nice_priority():
             'print(apply_rt_priority(control_path=False))')
     done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                           env={**os.environ, 'MRE_RT_PRIORITY': '50'}, timeout=60)
-    assert done.stdout.split()[0] in ('-10', '0'), done.stdout + done.stderr  # 0: no privilege
+    # FIFO 1 (below the loop), else nice -10, else 0 (no privilege)
+    assert done.stdout.split()[0] in ('1', '-10', '0'), done.stdout + done.stderr
 
 
-def test_without_rt_priority_the_background_runs_batch_and_the_loop_normal():
+def test_with_rt_priority_0_the_background_runs_batch_and_the_loop_normal():
     """SCHED_BATCH off the loop (observer, recorder, bridge, monitor); the loop's
     processes go back to SCHED_OTHER even when they inherited SCHED_BATCH (``mre run``,
     their parent, is a background process)."""
@@ -194,7 +195,7 @@ def test_without_rt_priority_the_background_runs_batch_and_the_loop_normal():
             'os.sched_setscheduler(0, int(sys.argv[1]), os.sched_param(0)); '
             'apply_rt_priority(control_path=sys.argv[2] == "loop", '
             'background=sys.argv[2] == "background"); print(os.sched_getscheduler(0))')
-    env = {k: v for k, v in os.environ.items() if k != 'MRE_RT_PRIORITY'}
+    env = {**os.environ, 'MRE_RT_PRIORITY': '0'}
     for start in (os.SCHED_OTHER, os.SCHED_BATCH):
         for role, want in (('background', os.SCHED_BATCH), ('loop', os.SCHED_OTHER)):
             done = subprocess.run([sys.executable, '-c', code, str(start), role], env=env,
@@ -264,8 +265,12 @@ def test_the_scheduling_policy_reaches_threads_started_before_the_call():
     out, _ = _threads_after('[os.sched_setscheduler(int(t), os.SCHED_BATCH, os.sched_param(0)) '
                             'for t in os.listdir("/proc/self/task")]; '
                             'process.apply_rt_priority(control_path=True)',
-                            {'MRE_RT_PRIORITY': None})
+                            {'MRE_RT_PRIORITY': '0'})
     assert out.count('frozenset') == 1 and f', {os.SCHED_OTHER})' in out, out
+    out, err = _threads_after('process.apply_rt_priority(control_path=True)',
+                              {'MRE_RT_PRIORITY': None})         # the default: FIFO 50
+    want = os.SCHED_OTHER if 'SCHED_FIFO refused' in err else os.SCHED_FIFO
+    assert out.count('frozenset') == 1 and f', {want})' in out, (out, err)
 
 
 def test_loop_stats_window_quantiles_follow_the_samples():
@@ -405,3 +410,60 @@ def test_now_ns_reads_the_node_clock_real_or_simulated():
         node.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)
+
+
+def test_unset_rt_priority_is_fifo_50_and_mlockall_where_permitted():
+    """As ros2_control's controller_manager: SCHED_FIFO 50 and locked memory by default."""
+    import os
+    import subprocess
+    import sys
+    code = ('import os; from mre_control.ros.process import apply_rt_priority; '
+            'p = apply_rt_priority(); print(p, os.sched_getscheduler(0) == os.SCHED_FIFO, '
+            '[l for l in open("/proc/self/status") if l.startswith("VmLck")][0].split()[1])')
+    env = {k: v for k, v in os.environ.items() if k != 'MRE_RT_PRIORITY'}
+    done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          env=env, timeout=60)
+    assert done.returncode == 0, done.stderr
+    prio, fifo, locked_kb = done.stdout.split()
+    if prio == '50':
+        assert fifo == 'True'
+        assert int(locked_kb) > 10_000 or 'mlockall refused' in done.stderr
+    else:
+        assert (prio, fifo) == ('0', 'False') and 'SCHED_FIFO refused' in done.stderr
+
+
+def test_without_the_privilege_one_warning_and_normal_scheduling(monkeypatch, capsys):
+    """EPERM from sched_setscheduler (simulated: this sandbox runs as root): the
+    documented fallback, SCHED_OTHER for the loop, and one line that says how."""
+    import os
+
+    from mre_control.ros import process
+
+    def refuse(tid, policy, param):
+        if policy == os.SCHED_FIFO:
+            raise PermissionError(1, 'Operation not permitted')
+        calls.append(policy)
+    calls = []
+    monkeypatch.setattr(os, 'sched_setscheduler', refuse)
+    assert process.apply_rt_priority({}, control_path=True) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'SCHED_FIFO refused' in err[0] and 'MRE_RT_PRIORITY=0' in err[0]
+    assert calls and set(calls) == {os.SCHED_OTHER}
+    assert process.rt_permitted(50) is not None
+
+
+def test_mre_run_warns_once_and_runs_every_process_normally(monkeypatch, capsys):
+    import argparse
+
+    from mre_control.cli import run as run_cli
+    from mre_control.ros import process
+    monkeypatch.setattr(process, 'rt_permitted', lambda prio: 'Operation not permitted')
+    monkeypatch.delenv('MRE_RT_PRIORITY', raising=False)
+    args = argparse.Namespace(rt_priority=None)
+    run_cli._rt_fallback(args)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert args.rt_priority == 0                       # every child: MRE_RT_PRIORITY=0
+    assert len(err) == 1 and 'SCHED_FIFO priority 50 not permitted' in err[0]
+    args = argparse.Namespace(rt_priority=0)           # off: nothing to say
+    run_cli._rt_fallback(args)
+    assert capsys.readouterr().err == ''
