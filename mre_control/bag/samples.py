@@ -1,16 +1,10 @@
 """A run's samples, topic by topic, lined up on the state samples: what ``mre run``
 writes as timeseries.csv and the ``suite`` block of run.json.
 
-Two sources fill the same :class:`SampleStore`: the run monitor's subscriptions
-(``mre run --no-record``) and the run's bag, streamed once after the run
-(:func:`bag_samples`; ``mre run`` with recording, so the monitor subscribes to nothing
-but /diagnostics and costs the loop no CPU). :func:`align_samples` then gives
-``simulation.COLUMNS`` on the grid ``t = k dt`` of the state stamps, NaN where a
-sample's message is missing, and what was missing.
-
-Storage is compact (``array`` of int64 stamps and float64 values per column, about 0.3
-kB per sample for every topic), so a run of hours fits in memory where one dict per
-message did not (1.3 GB after 10 min at 1 kHz).
+:class:`SampleStore` and :func:`align_samples` hold and line up a whole run at once (tools
+and tests; :mod:`mre_control.bag.stream` does the same as the messages come, in bounded
+memory, which is what ``mre run`` uses). :func:`bag_messages` streams a bag's messages
+(read with :class:`FixedLayout` where the nodes' layout allows).
 """
 from __future__ import annotations
 

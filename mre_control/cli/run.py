@@ -9,9 +9,11 @@ written into node sections of ``OUT/params_overrides.yaml`` (a ``-p`` override i
 ``/**`` entry, which a node section of the params file would beat). A monitor node in
 this process collects the nodes' /diagnostics; the samples come from the run's bag after
 the run (streamed, so the monitor adds no subscriber to the loop's topics), or from the
-monitor's own subscriptions with ``--no-record`` (and after a recorder died). At the end
-the run is written like `mre simulate` writes one (``timeseries.csv``, ``run.json``) and
-its metrics are printed.
+monitor's own subscriptions with ``--no-record`` (and after a recorder died), written to
+``timeseries.csv`` as they come (:mod:`mre_control.bag.stream`: memory does not grow with
+the run). At the end ``run.json`` is written like `mre simulate` writes one, with the
+running metrics, and the metrics are printed. A full disk is reported in one line and
+the run ends with exit code 1 (docs/reliability.md, "A full disk").
 
 Reliability and isolation (docs/reliability.md): every run gets its own DDS domain id
 (``--domain-id``: ``$ROS_DOMAIN_ID`` if set, else a free id from :data:`AUTO_DOMAIN_IDS`
