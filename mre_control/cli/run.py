@@ -13,9 +13,13 @@ names the ``/**`` entries of a FILE that a node's own section in an earlier file
 A monitor node in this process collects the nodes' /diagnostics; the samples come from
 the run's bag after the run (streamed, so the monitor adds no subscriber to the loop's
 topics), or from the monitor's own subscriptions with ``--no-record`` (and after a
-recorder died). At the end
-the run is written like `mre simulate` writes one (``timeseries.csv``, ``run.json``) and
-its metrics are printed.
+recorder died), written to ``timeseries.csv`` as they come (:mod:`mre_control.bag.stream`:
+memory does not grow with the run), with the ride metrics kept as running figures. At
+the end the whole set of metrics (:func:`mre_sim.simulation.run_all_metrics`, the
+comfort weighting needs the whole series) is computed from the finished timeseries.csv,
+``run.json`` is written like `mre simulate` writes one and the metrics are printed. A
+full disk is reported in one line and the run ends with exit code 1
+(docs/reliability.md, "A full disk"): the metrics are then the running ones.
 
 Reliability and isolation (docs/reliability.md): every run gets its own DDS domain id
 (``--domain-id``: ``$ROS_DOMAIN_ID`` if set, else a free id from :data:`AUTO_DOMAIN_IDS`
@@ -126,9 +130,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                                         'ws://127.0.0.1:PORT (default 8765; docs/live.md)')
     p.add_argument('--rt-priority', type=_rt_priority, default=None, metavar='N',
                    help='SCHED_FIFO priority 1..99 for the plant, controller and driver '
-                        '(the other processes, this one included, get nice -10); needs '
-                        'CAP_SYS_NICE or root, else a warning and normal scheduling '
-                        '(default: $MRE_RT_PRIORITY, else off)')
+                        '(the other processes, this one included, get SCHED_FIFO 1), and '
+                        'mlockall; needs CAP_SYS_NICE or root, else one warning and normal '
+                        'scheduling; 0: normal scheduling (default: $MRE_RT_PRIORITY, '
+                        'else 50)')
     p.add_argument('--cpus', type=_cpus, default=None, metavar='auto|none|LOOP[/SIDE]',
                    help='CPUs of the loop\'s processes (plant, controller, driver) and of '
                         'the rest, such as 1/0; auto: the loop on one CPU and the rest on '
@@ -203,6 +208,23 @@ def run_cpu_plan(args: argparse.Namespace, layout: str, rate_hz: float,
     rt_priority = (args.rt_priority if args.rt_priority is not None
                    else env_rt_priority(environ))
     return resolve_plan(text, os.sched_getaffinity(0), rate_hz, layout, rt_priority)
+
+
+def _rt_fallback(args: argparse.Namespace) -> None:
+    """Real time where permitted (``--rt-priority``, else ``$MRE_RT_PRIORITY``, else
+    :data:`~mre_control.ros.cpus.DEFAULT_RT_PRIORITY`): where this process may not use
+    SCHED_FIFO, one warning, and the run goes on with normal scheduling (``--rt-priority
+    0`` for every process, so none of them warns again)."""
+    from mre_control.ros.process import rt_permitted
+    prio = args.rt_priority if args.rt_priority is not None else env_rt_priority(os.environ)
+    if prio <= 0:
+        return
+    why = rt_permitted(prio)
+    if why is not None:
+        print(f'mre run: warning: SCHED_FIFO priority {prio} not permitted ({why}): the '
+              'loop runs with normal scheduling (docs/reliability.md, "Real-time '
+              'scheduling"; --rt-priority 0 runs so without this warning)', file=sys.stderr)
+        args.rt_priority = 0
 
 
 def _non_negative_int(text: str) -> int:
@@ -391,7 +413,11 @@ def print_layering(layering: Mapping[str, Any], stream: Any = None) -> None:
 
 # --- processes ------------------------------------------------------------------------
 def _parent_death_signal() -> None:  # pragma: no cover - runs in the child
-    """Children get SIGTERM if `mre run` itself dies (Linux), so no node is orphaned."""
+    """Children get SIGTERM if `mre run` itself dies (Linux), so no node is orphaned;
+    and SIGINT/SIGTERM wait, blocked, until the node's package can take them (a stop
+    while the interpreter starts is then a clean exit too: ros.early)."""
+    from mre_control.ros.early import block_stop_signals
+    block_stop_signals()
     try:
         import ctypes
         ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
@@ -547,6 +573,7 @@ def run_command(args: argparse.Namespace) -> int:
     rate = float(p['rate_hz'])
     steps = int(round(p['duration'] * rate))
     config_from_params(eff, duration=p['duration'] or 1.0)   # refuse bad settings early
+    _rt_fallback(args)
     try:
         cpus = run_cpu_plan(args, layout, rate, os.environ)
     except ValueError as exc:
@@ -571,17 +598,15 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
     """The run itself in ``layout`` (:func:`run_layout`) on the CPUs of ``cpus``
     (:func:`run_cpu_plan`), on the domain of ``lease`` (see :func:`run_command`); the
     time series comes from ``bag`` when the run is recorded, else from the monitor."""
-    import numpy as np
     import rclpy
     from rclpy.context import Context
     from rclpy.signals import SignalHandlerOptions
 
     from mre_control.bag import RECORDER, in_process_args
-    from mre_control.bag.samples import ESTIMATE_COLUMNS
+    from mre_control.bag.stream import TimeseriesWriter
     from mre_control.cli.progress import progress_printer
-    from mre_control.cli.simulate import write_run
     from mre_control.nodes.run_monitor import RunMonitorNode
-    from mre_control.ros.cpus import RT_PRIORITY_ENV
+    from mre_control.ros.cpus import DEFAULT_RT_PRIORITY, RT_PRIORITY_ENV
     from mre_control.ros.process import apply_cpu_affinity, apply_rt_priority, make_executor
     from mre_control.runtime.labels import run_label, scenario_title
     from mre_control.runtime.suite import (
@@ -593,13 +618,14 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
         suite_nodes,
     )
     from mre_control.runtime.tables import metrics_table
-    from mre_sim.simulation import COLUMNS, SimResult, run_all_metrics
 
     p = eff[PLANT]
     ov_path = out / 'params_overrides.yaml'
     env = _env(out, lease.domain_id)
     if args.rt_priority is not None:
         env[RT_PRIORITY_ENV] = str(args.rt_priority)
+    elif RT_PRIORITY_ENV not in env:
+        env[RT_PRIORITY_ENV] = str(DEFAULT_RT_PRIORITY)
     env[CPUS_ENV] = cpus.spec() if cpus is not None else 'none'
     apply_rt_priority(env, control_path=False, background=True)   # the monitor: off the loop
     apply_cpu_affinity(env, control_path=False)
@@ -633,8 +659,14 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
     rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
     with_plant = args.plant != 'external'
     started = tuple(e.name for e in suite_nodes(rig, with_plant))
+    rig_rows = rig and with_plant     # the truth on /mre/state_truth, the estimate beside
+    csv_path, part_path = out / 'timeseries.csv', out / PART_FILE
+    # unrecorded: the monitor writes timeseries.csv as the run goes; recorded: it is
+    # read from the bag after the run (and the part the monitor collects if the
+    # recorder dies goes to PART_FILE until then)
+    live = TimeseriesWriter(csv_path, rate, rig=rig_rows) if bag is None else None
     monitor = RunMonitorNode(rate, lockstep=bool(p['lockstep']), collect=bag is None,
-                             producers=started, rig=rig and with_plant, context=ctx)
+                             producers=started, sink=live, rig=rig_rows, context=ctx)
     executor = make_executor(ctx)
     executor.add_node(monitor)
     procs: list[Process] = []
@@ -644,13 +676,19 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
     pids_path = out / 'pids.json'
 
     def write_pids() -> None:
-        """OUT/pids.json: name -> pid of the running instance (for tests and tools)."""
+        """OUT/pids.json: name -> pid of the running instance (for tests and tools);
+        a full disk leaves the last one (the run needs it not)."""
         tmp = pids_path.with_name(pids_path.name + '.tmp')
-        tmp.write_text(json.dumps({pr.name: pr.proc.pid for pr in procs}, indent=2) + '\n')
-        os.replace(tmp, pids_path)
+        try:
+            tmp.write_text(json.dumps({pr.name: pr.proc.pid for pr in procs}, indent=2)
+                           + '\n')
+            os.replace(tmp, pids_path)
+        except OSError as exc:
+            print(f'mre run: could not write {pids_path}: {exc.strerror}', file=sys.stderr)
 
     wall0 = time.monotonic()
     since_ns = time.time_ns()         # a continued --bag holds earlier runs before this
+    disk_full_line: list[str | None] = [None]    # the recorder's report of a full disk
     try:
         if layout == 'single':
             # the recorder joins the suite's process: the loop's messages reach it
@@ -698,6 +736,11 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
                 monitor.subscribe_state()
             if progress is not None and monitor.samples:
                 progress(min(monitor.samples, steps), steps)
+            if disk_full_line[0] is None:
+                disk_full_line[0] = _disk_full_reported(monitor.diagnostics)
+                if disk_full_line[0]:
+                    print(f'mre run: {disk_full_line[0]}; the run goes on without recording '
+                          '(exit code 1 at the end)', file=sys.stderr)
             now = time.monotonic()
             for proc in procs:
                 if proc.name in codes:
@@ -712,7 +755,9 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
                 rc = proc.poll()
                 if rc is None:
                     continue
-                if proc is main_proc and rc == 0:
+                if proc is main_proc and (rc == 0 or (rc == 1 and layout == 'single'
+                                                      and disk_full_line[0])):
+                    # (in one process the recorder's exit 1 for a full disk is the suite's)
                     codes[proc.name] = rc
                     finished = True
                 elif args.respawn and proc is not main_proc and proc.attempt < args.respawn_max:
@@ -734,8 +779,11 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
                     if proc in loop_procs:
                         fatal = True
                     else:             # the loop does not need it: report it, go on
-                        if proc.name == RECORDER:
-                            monitor.start_collecting()    # the rest of the run from here
+                        if proc.name == RECORDER and live is None:
+                            # the rest of the run from here, into a part of its own
+                            live = TimeseriesWriter(part_path, rate, stamps=True,
+                                                    rig=rig_rows)
+                            monitor.start_collecting(live)
                         print(f'mre run: {proc.name} exited with {exit_text(rc)}; the run '
                               'goes on without it (exit code 1 at the end)', file=sys.stderr)
             if fatal:
@@ -753,11 +801,15 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
             elif proc.name not in codes or proc.poll() is None:
                 rc = proc.stop()
                 codes[proc.name] = rc
-                if rc != 0 and proc.name not in died:
+                # (a recorder that reported a full disk exits 1: said once, below)
+                expected = rc == 1 and proc.name == RECORDER and disk_full_line[0]
+                if rc != 0 and proc.name not in died and not expected:
                     died.append(proc.name)
             else:
                 proc.stop()
-        cols, summary = monitor.columns(_recorded(bag, since_ns, monitor.store))
+        monitor.finish()
+        if live is not None:
+            live.close()
         diagnostics = dict(monitor.diagnostics)
         executor.remove_node(monitor)
         executor.shutdown()
@@ -772,21 +824,24 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
         print(f'mre run: {name} exited with code {codes.get(name)}'
               f'{f" after {proc.signalled}" if proc.signalled else ""}; last lines of '
               f'{proc.log}:\n{proc.tail()}', file=sys.stderr)
+    writer = (live if bag is None
+              else _from_bag(bag, since_ns, live, csv_path, rate, rig_rows))
+    if bag is not None and part_path.exists():
+        part_path.unlink()
+    summary = writer.summary()
+    complete = summary.pop('complete_samples')
+    problems = _disk_problems(diagnostics, writer, csv_path)
     n = summary['samples']
     if n == 0:
         print('mre run: no samples were received (see the logs in '
               f'{logs})', file=sys.stderr)
-        return 1 if stop['reason'] != 'interrupted' else 130
+        if problems:
+            print('mre run: ' + '; '.join(problems), file=sys.stderr)
+        return 1 if stop['reason'] != 'interrupted' or problems else 130
+    from mre_control.cli.simulate import run_doc
     cfg = config_from_params(eff, duration=n / rate)
-    columns = {c: cols[c] for c in COLUMNS}
-    keys = ('t', 'xs', 'xu', 'zr', 'acc_s', 'force_cmd', 'current')
-    complete = np.all([np.isfinite(columns[k]) for k in keys], axis=0)
-    metrics = run_all_metrics({k: v[complete] for k, v in columns.items()}, cfg)
-    # a run with rig sensors: the truth columns are the plant's, the estimate beside them
-    columns.update({c: cols[c] for c in ESTIMATE_COLUMNS if c in cols})
-    result = SimResult(cfg, columns, metrics)
-    write_run(result, out)
-    doc = json.loads((out / 'run.json').read_text())
+    metrics, columns = _final_metrics(writer, csv_path, cfg)
+    doc = run_doc(cfg, metrics, columns=columns)
     doc['suite'] = {
         'mode': mode, 'single_process': layout == 'single', 'layout': layout,
         'sensors': sensor_grade(args.sensors), 'plant': args.plant, 'nodes': list(started),
@@ -802,43 +857,123 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
         'restarts': restarts,
         'params_files': [*(str(f) for f in files), str(ov_path)], 'overrides': overrides,
         'params': layering,
-        'complete_samples': int(complete.sum()), **summary,
+        'complete_samples': complete, **summary,
+        'watchdog_trips': watchdog_trips(diagnostics),
         'diagnostics': diagnostics,
     }
-    (out / 'run.json').write_text(json.dumps(doc, indent=2, default=_json_default) + '\n')
+    try:
+        (out / 'run.json').write_text(json.dumps(doc, indent=2, default=_json_default)
+                                      + '\n')
+    except OSError as exc:
+        problems.append(f'{out / "run.json"} not written ({exc.strerror})')
     print(f'{scenario_title(cfg)}, through the nodes ({mode})')
-    print(metrics_table({run_label(cfg): result.metrics}))
+    print(metrics_table({run_label(cfg): metrics}))
     print(_loop_line(summary, diagnostics, mode, n, steps))
     if restarts:
         print('restarts: ' + ', '.join(
             f'{r["node"]} at {r["t_s"]:g} s ({exit_text(r["exit_code"])})' for r in restarts))
     print(f'results in {out}')
-    if died:
+    if problems:                      # one line for what could not be written
+        print('mre run: ' + '; '.join(problems), file=sys.stderr)
+    if died or problems:
         return 1
     return 130 if stop['reason'] == 'interrupted' else 0
 
 
-def _recorded(bag: Path | None, since_ns: int, live: Any) -> Any:
-    """The run's samples from its bag (None for an unrecorded run: the monitor has
-    them), followed by what the monitor collected itself after a recorder died."""
-    if bag is None:
-        return None
-    from mre_control.bag import run_samples
-    from mre_control.bag.samples import SampleStore
-    store = SampleStore()
+PART_FILE = 'timeseries.monitor.csv'
+"""What the monitor collects after a recorder died, until it is merged into
+timeseries.csv after the bag's part (then removed)."""
+
+
+def _from_bag(bag: Path, since_ns: int, part: Any, csv_path: Path, rate: float,
+              rig: bool = False) -> Any:
+    """timeseries.csv of a recorded run, streamed: the run's samples from its bag, then
+    the rows the monitor collected itself after a recorder died (``part``, None if it
+    did not), those after the bag's last sample. ``rig``: a run with rig sensors (the
+    estimate beside the truth). Returns the writer (its figures)."""
+    from mre_control.bag import run_messages
+    from mre_control.bag.stream import RowAssembler, TimeseriesWriter, feed, read_part
+    writer = TimeseriesWriter(csv_path, rate, rig=rig)
+    assembler = RowAssembler(rate, writer)
     try:
-        store.extend(run_samples(bag, since_ns))
+        feed(assembler, run_messages(bag, since_ns))
     except Exception as exc:  # noqa: BLE001 - report it; the monitor's part still counts
         print(f'mre run: could not read the run from {bag}: {exc}', file=sys.stderr)
-    store.extend(live)
-    return store
+    assembler.finish()
+    if part is not None and part.path is not None and part.path.exists():
+        for stamp, row in read_part(part.path, rig):
+            if writer.last_stamp is None or stamp > writer.last_stamp:
+                writer.add(stamp, row)
+    writer.close()
+    return writer
+
+
+def _final_metrics(writer: Any, csv_path: Path, cfg: Any
+                   ) -> tuple[dict[str, float], tuple[str, ...]]:
+    """The run's metrics and the columns of its timeseries.csv. Every metric
+    (:func:`mre_sim.simulation.run_all_metrics`: the ISO 2631 comfort weighting and the
+    spectra need the whole series) from the finished file, over its complete rows; if
+    the file could not be written whole (a full disk), the writer's running ride
+    metrics, which saw every row."""
+    from mre_control.bag.stream import COMPLETE_KEYS
+    from mre_sim.simulation import run_all_metrics
+    columns = tuple(writer.csv_columns)
+    if writer.error is not None or not csv_path.is_file():
+        return writer.metrics.result(), columns
+    import numpy as np
+    # The one place where memory is proportional to the run's length: the whole series,
+    # read back once, after the run (about 0.2 kB per sample).
+    try:
+        table = np.loadtxt(csv_path, delimiter=',', skiprows=1, ndmin=2)
+    except (OSError, ValueError) as exc:
+        print(f'mre run: could not read back {csv_path} ({exc}): the running metrics only',
+              file=sys.stderr)
+        return writer.metrics.result(), columns
+    cols = {name: table[:, i] for i, name in enumerate(columns)}
+    complete = np.all([np.isfinite(cols[k]) for k in (*COMPLETE_KEYS, 'zr')], axis=0)
+    return run_all_metrics({k: v[complete] for k, v in cols.items()}, cfg), columns
+
+
+def _disk_problems(diagnostics: Mapping[str, Any], writer: Any, csv_path: Path
+                   ) -> list[str]:
+    """What the run could not write, a phrase each: the bag (the recorder's
+    /diagnostics report a full disk) and timeseries.csv."""
+    parts = []
+    full = _disk_full_reported(diagnostics)
+    if full:
+        parts.append(full)
+    if writer.error is not None:
+        parts.append(f'{csv_path}: {writer.error.strerror} after {writer.rows_written} of '
+                     f'{writer.samples} rows (the metrics are of all of them)')
+    return parts
+
+
+def _disk_full_reported(diagnostics: Mapping[str, Any]) -> str | None:
+    """The recorder's line on a full disk from its /diagnostics, or None."""
+    from mre_control.bag import RECORDER
+    rec = diagnostics.get(RECORDER, {})
+    if str(rec.get('disk_full', '')).lower() != 'true':
+        return None
+    return f'{RECORDER}: {rec.get("message", "disk full")}'
+
+
+def watchdog_trips(diagnostics: Mapping[str, Mapping[str, Any]]) -> dict[str, int]:
+    """Watchdog trips per node, from each node's last /diagnostics (``watchdog_trips``)."""
+    out = {}
+    for name, values in diagnostics.items():
+        if 'watchdog_trips' in values:
+            try:
+                out[name] = int(values['watchdog_trips'])
+            except (TypeError, ValueError):
+                pass
+    return out
 
 
 def _intake(monitor: Any) -> tuple[int, int]:
     """What the monitor has received of the run's samples (not the currents: a tripped
     watchdog keeps publishing them after the plant's end) and the plant's latest
     /diagnostics (a new dict per message)."""
-    return (monitor.store.total(exclude=('current',)),
+    return (sum(n for k, n in monitor.received.items() if k != 'current'),
             id(monitor.diagnostics.get('plant_simulator')))
 
 

@@ -6,7 +6,7 @@ import csv
 import json
 from pathlib import Path
 import sys
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from mre_control.cli.parser import fail
 from mre_control.cli.progress import progress_printer
@@ -51,7 +51,6 @@ def write_run(result: SimResult, out: Path, extra: Mapping[str, Any] | None = No
     """Write ``timeseries.csv`` (:data:`COLUMNS`, then any further columns of the result,
     such as a rig run's estimates) and ``run.json`` (metrics and their SI units, every
     parameter, the result's counters and ``extra``) into ``out``."""
-    from mre_control.runtime.tables import json_metrics, si_units
     out.mkdir(parents=True, exist_ok=True)
     names = COLUMNS + tuple(c for c in result.columns if c not in COLUMNS)
     with open(out / 'timeseries.csv', 'w', newline='') as fh:
@@ -60,15 +59,23 @@ def write_run(result: SimResult, out: Path, extra: Mapping[str, Any] | None = No
         data = [result.columns[c] for c in names]
         for row in zip(*data):
             writer.writerow([repr(float(v)) for v in row])
-    units = si_units()
-    doc = {'metrics': json_metrics(result.metrics),
-           'metric_units': {k: units[k] for k in result.metrics if k in units},
-           **result.config.as_dict(),
-           'strategy': result.config.controller.strategy, 'engine': result.engine,
-           'units': 'SI (m, s, kg, N, A)', 'columns': list(names), **(extra or {})}
+    doc = run_doc(result.config, result.metrics, result.engine, names, extra)
     if result.counters:
         doc['counters'] = result.counters
     (out / 'run.json').write_text(json.dumps(doc, indent=2, sort_keys=False) + '\n')
+
+
+def run_doc(config: Any, metrics: Mapping[str, float], engine: str = 'python',
+            columns: Sequence[str] = COLUMNS, extra: Mapping[str, Any] | None = None
+            ) -> dict[str, Any]:
+    """run.json's content: the metrics (NaN as null) and their SI units, every parameter
+    of ``config``, the columns of timeseries.csv and ``extra``."""
+    from mre_control.runtime.tables import json_metrics, si_units
+    units = si_units()
+    return {'metrics': json_metrics(metrics),
+            'metric_units': {k: units[k] for k in metrics if k in units},
+            **config.as_dict(), 'strategy': config.controller.strategy, 'engine': engine,
+            'units': 'SI (m, s, kg, N, A)', 'columns': list(columns), **(extra or {})}
 
 
 def _run(cfg: SimulationConfig, engine: str, quiet: bool, what: str = '',

@@ -21,7 +21,8 @@ CASES = {
 }
 
 
-def _run(ros, plant: dict, controller: dict, duration: float = 0.5):
+def _run(ros, tmp_path, plant: dict, controller: dict, duration: float = 0.5):
+    from mre_control.bag.stream import TimeseriesWriter
     from mre_control.nodes.run_monitor import RunMonitorNode
     from mre_control.runtime.suite import (
         CONTROLLER,
@@ -38,7 +39,8 @@ def _run(ros, plant: dict, controller: dict, duration: float = 0.5):
     if controller.get('strategy') == 'passive':
         overrides[PLANT]['initial_current'] = controller['passive_current']
     params = effective_params([read_params_file(default_params_file()), overrides])
-    monitor = ros.add(RunMonitorNode(1000.0, context=ros.context))
+    writer = TimeseriesWriter(tmp_path / 'timeseries.csv', 1000.0)
+    monitor = ros.add(RunMonitorNode(1000.0, sink=writer, context=ros.context))
     nodes = {}
     for entry in NODES:
         values = params[entry.name]
@@ -50,16 +52,26 @@ def _run(ros, plant: dict, controller: dict, duration: float = 0.5):
     plant_node = nodes[PLANT]
     assert ros.spin_until(lambda: plant_node.finished, timeout=30.0)
     ros.spin_for(0.1)
-    return params, plant_node, monitor.columns()
+    monitor.finish()
+    writer.close()
+    return params, plant_node, writer
 
 
 @pytest.mark.parametrize('case', sorted(CASES))
-def test_lockstep_graph_equals_simulate(ros, case):
+def test_lockstep_graph_equals_simulate(ros, tmp_path, case):
+    """... and what the monitor streamed to timeseries.csv, and its running metrics,
+    equal the offline run's columns and run_metrics."""
+    from mre_control.core.metrics import run_metrics
     from mre_control.runtime.suite import config_from_params
     from mre_sim.simulation import COLUMNS, simulate
     plant, controller = CASES[case]
-    params, plant_node, (cols, summary) = _run(ros, plant, controller)
+    params, plant_node, writer = _run(ros, tmp_path, plant, controller)
     reference = simulate(config_from_params(params))
+    summary = writer.summary()
+    table = np.loadtxt(tmp_path / 'timeseries.csv', delimiter=',', skiprows=1)
+    cols = {name: table[:, i] for i, name in enumerate(COLUMNS)}
+    with open(tmp_path / 'timeseries.csv') as fh:
+        assert fh.readline().strip().split(',') == list(COLUMNS)
     assert summary['samples'] == 500 and summary['state_gaps'] == 0
     assert not any(summary['missing'].values()), summary
     assert plant_node.counters['timeouts'] == 0
@@ -69,13 +81,21 @@ def test_lockstep_graph_equals_simulate(ros, case):
     assert np.max(np.abs(reference.columns['xs'])) > 1e-5
     if controller.get('strategy') != 'passive':
         assert np.ptp(reference.columns['current']) > 0.1
+    want = run_metrics(reference.columns)
+    got = writer.metrics.result()
+    for key, value in want.items():
+        np.testing.assert_allclose(got[key], value, rtol=1e-12, equal_nan=True,
+                                   err_msg=key)
 
 
 @pytest.mark.parametrize('grade', ['typical', 'poor'])
-def test_lockstep_graph_with_rig_sensors_equals_simulate_rig(ros, grade):
+def test_lockstep_graph_with_rig_sensors_equals_simulate_rig(ros, tmp_path, grade):
     # The plant publishes raw sensors and its truth on /mre/state_truth; the estimator
     # publishes /mre/state; controller, observer and driver unchanged: sample for sample
-    # the offline rig loop (mre simulate --sensors GRADE), truth and estimates.
+    # the offline rig loop (mre simulate --sensors GRADE), truth and estimates, as the
+    # monitor streams them to timeseries.csv.
+    from mre_control.bag.samples import ESTIMATE_COLUMNS
+    from mre_control.bag.stream import TimeseriesWriter
     from mre_control.core.sensors import sensor_suite
     from mre_control.nodes.run_monitor import RunMonitorNode
     from mre_control.runtime.suite import (
@@ -99,7 +119,9 @@ def test_lockstep_graph_with_rig_sensors_equals_simulate_rig(ros, grade):
                              'wait_for_nodes': 'switching_controller,current_driver'},
                  '/**': {'lockstep': True}}
     params = effective_params([read_params_file(default_params_file()), overrides])
-    monitor = ros.add(RunMonitorNode(1000.0, lockstep=True, rig=True, context=ros.context))
+    writer = TimeseriesWriter(tmp_path / 'timeseries.csv', 1000.0, rig=True)
+    monitor = ros.add(RunMonitorNode(1000.0, lockstep=True, rig=True, sink=writer,
+                                     context=ros.context))
     nodes = {}
     for entry in NODES + (ESTIMATOR_ENTRY,):
         nodes[entry.name] = ros.add(node_class(entry)(
@@ -110,10 +132,18 @@ def test_lockstep_graph_with_rig_sensors_equals_simulate_rig(ros, grade):
     plant_node = nodes[PLANT]
     assert ros.spin_until(lambda: plant_node.finished, timeout=60.0)
     ros.spin_for(0.1)
-    cols, summary = monitor.columns()
+    monitor.finish()
+    writer.close()
+    summary = writer.summary()
+    with open(tmp_path / 'timeseries.csv') as fh:
+        names = fh.readline().strip().split(',')
+    assert names == list(COLUMNS + ESTIMATE_COLUMNS)
+    table = np.loadtxt(tmp_path / 'timeseries.csv', delimiter=',', skiprows=1)
+    cols = {name: table[:, i] for i, name in enumerate(names)}
     reference = simulate_rig(config_from_params(params), sensor_suite(grade), seed=5)
     assert summary['samples'] == 500 and plant_node.counters['timeouts'] == 0
-    for name in COLUMNS + ('xs_hat', 'vs_hat', 'xu_hat', 'vu_hat'):
+    assert summary['missing']['estimate'] == 0, summary
+    for name in names:
         np.testing.assert_array_equal(cols[name], reference.columns[name], err_msg=name)
     # the estimate is not the truth: the controller really ran on the estimate
     assert not np.array_equal(reference.columns['xs_hat'], reference.columns['xs'])
