@@ -1,16 +1,10 @@
 """A run's samples, topic by topic, lined up on the state samples: what ``mre run``
 writes as timeseries.csv and the ``suite`` block of run.json.
 
-Two sources fill the same :class:`SampleStore`: the run monitor's subscriptions
-(``mre run --no-record``) and the run's bag, streamed once after the run
-(:func:`bag_samples`; ``mre run`` with recording, so the monitor subscribes to nothing
-but /diagnostics and costs the loop no CPU). :func:`align_samples` then gives
-``simulation.COLUMNS`` on the grid ``t = k dt`` of the state stamps, NaN where a
-sample's message is missing, and what was missing.
-
-Storage is compact (``array`` of int64 stamps and float64 values per column, about 0.3
-kB per sample for every topic), so a run of hours fits in memory where one dict per
-message did not (1.3 GB after 10 min at 1 kHz).
+:class:`SampleStore` and :func:`align_samples` hold and line up a whole run at once (tools
+and tests; :mod:`mre_control.bag.stream` does the same as the messages come, in bounded
+memory, which is what ``mre run`` uses). :func:`bag_messages` streams a bag's messages
+(read with :class:`FixedLayout` where the nodes' layout allows).
 """
 from __future__ import annotations
 
@@ -18,7 +12,7 @@ from array import array
 import math
 import os
 import struct
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -52,6 +46,12 @@ RIG_BAG_TOPICS = {**BAG_TOPICS, suite.STATE_TRUTH: 'state', suite.STATE: 'estima
 _TYPES = {**{key: suite.TOPICS[topic][0] for topic, key in BAG_TOPICS.items()},
           'estimate': suite.JOINT_STATE}
 """Store key -> the message type the suite publishes on it."""
+
+
+def series_columns() -> tuple[str, ...]:
+    """The columns of timeseries.csv (``simulation.COLUMNS``)."""
+    from mre_sim.simulation import COLUMNS
+    return tuple(COLUMNS)
 
 
 class TopicSamples:
@@ -202,7 +202,7 @@ class FixedLayout:
         return sec * 1_000_000_000 + nsec, [got[r] for r in self._rank]
 
 
-def _suite_layouts() -> dict[str, tuple[FixedLayout, tuple[int, ...]]]:
+def suite_layouts() -> dict[str, tuple[FixedLayout, tuple[int, ...]]]:
     """Store key -> the layout its node publishes, and which slots make the store's row."""
     ser = suite.serialize
 
@@ -226,13 +226,23 @@ def _suite_layouts() -> dict[str, tuple[FixedLayout, tuple[int, ...]]]:
 
 
 def bag_samples(path: os.PathLike | str, since_ns: int = 0) -> SampleStore:
-    """The suite's topics of a bag, streamed (one message at a time), keeping the
-    messages logged at or after ``since_ns`` [ns since epoch] (a bag continued over
-    several runs holds the earlier ones too). Messages of the nodes' own layout are read
-    with :class:`FixedLayout`; any other is deserialized and read by joint name."""
-    from .reader import open_bag
+    """The suite's topics of a bag in a :class:`SampleStore` (:func:`bag_messages`)."""
     store = SampleStore()
-    layouts = _suite_layouts()
+    for key, stamp, row in bag_messages(path, since_ns):
+        store.add(key, stamp, row)
+    return store
+
+
+def bag_messages(path: os.PathLike | str, since_ns: int = 0
+                 ) -> Iterator[tuple[str, int, list[float]]]:
+    """The suite's topics of a bag, streamed (one message at a time) as ``(store key,
+    header stamp [ns], row)``, keeping the messages logged at or after ``since_ns`` [ns
+    since epoch] (a bag continued over several runs holds the earlier ones too).
+    Messages of the nodes' own layout are read with :class:`FixedLayout`; any other is
+    deserialized and read by joint name. A rig bag (one with the plant's truth on
+    :data:`suite.STATE_TRUTH`) gives that as ``state`` and /mre/state as ``estimate``."""
+    from .reader import open_bag
+    layouts = suite_layouts()
     with open_bag(path) as reader:
         rig = any(c.topic == suite.STATE_TRUTH for c in reader.connections)
         keys = RIG_BAG_TOPICS if rig else BAG_TOPICS
@@ -245,7 +255,7 @@ def bag_samples(path: os.PathLike | str, since_ns: int = 0) -> SampleStore:
             fast = layout.read(data) if conn.msgtype == _TYPES[key] else None
             if fast is not None:
                 stamp, slots = fast
-                store.add(key, stamp, [slots[i] for i in picks])
+                yield key, stamp, [slots[i] for i in picks]
                 continue
             msg = reader.deserialize(data, conn.msgtype)
             values = suite.decode_columns(suite.STATE if key in ('state', 'estimate')
@@ -256,6 +266,4 @@ def bag_samples(path: os.PathLike | str, since_ns: int = 0) -> SampleStore:
             row = [values.get(n) for n in names]
             if any(v is None for v in row):
                 continue          # malformed for the suite: as the monitor, skip it
-            store.add(key, suite.stamp_ns(msg), row)
-    return store
-
+            yield key, suite.stamp_ns(msg), row

@@ -33,13 +33,15 @@ def test_single_process_and_another_layout_are_refused(capsys):
 
 
 @pytest.mark.parametrize('argv, env, spec', [
-    ([], {}, '1/0'),                                         # auto
+    ([], {}, None),                    # auto under the default SCHED_FIFO 50: unpinned
+    (['--rt-priority', '0'], {}, '1/0'),                     # auto, normal scheduling
+    ([], {'MRE_RT_PRIORITY': '0'}, '1/0'),
     ([], {'MRE_CPUS': '0/1'}, '0/1'),                        # the environment's
     (['--cpus', '1/'], {'MRE_CPUS': '0/1'}, '1/'),           # the option beats it
     (['--cpus', 'none'], {}, None),
-    (['--rt-priority', '50'], {}, None),                     # auto under SCHED_FIFO
+    (['--rt-priority', '50'], {'MRE_RT_PRIORITY': '0'}, None),   # the option beats it
     ([], {'MRE_RT_PRIORITY': '50'}, None),
-    (['--layout', 'single'], {}, None),
+    (['--layout', 'single', '--rt-priority', '0'], {}, None),
     (['--rt-priority', '50', '--cpus', '1/0'], {}, '1/0'),   # asked for: pinned anyway
 ])
 def test_the_cpu_plan_from_its_options(monkeypatch, argv, env, spec):
@@ -137,3 +139,20 @@ def test_mre_run_settings_become_node_overrides():
     # an option of another road would stop the plant node at its start: refused here
     with pytest.raises(ParameterError, match=r"road\.start='0.2'.*road\.\{amplitude, freq"):
         build_overrides(_args(set=['road.start=0.2'], scenario='sine'), base)
+
+
+def test_mre_run_warns_once_and_runs_every_process_normally(monkeypatch, capsys):
+    import argparse
+
+    from mre_control.cli import run as run_cli
+    from mre_control.ros import process
+    monkeypatch.setattr(process, 'rt_permitted', lambda prio: 'Operation not permitted')
+    monkeypatch.delenv('MRE_RT_PRIORITY', raising=False)
+    args = argparse.Namespace(rt_priority=None)
+    run_cli._rt_fallback(args)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert args.rt_priority == 0                       # every child: MRE_RT_PRIORITY=0
+    assert len(err) == 1 and 'SCHED_FIFO priority 50 not permitted' in err[0]
+    args = argparse.Namespace(rt_priority=0)           # off: nothing to say
+    run_cli._rt_fallback(args)
+    assert capsys.readouterr().err == ''

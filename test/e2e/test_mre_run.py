@@ -49,7 +49,7 @@ def test_real_time_run_closes_the_loop(real_time_run):
     done, doc, cols = real_time_run
     suite = doc['suite']
     assert suite['end'] == 'finished' and suite['died'] == []
-    plan = auto_plan(os.sched_getaffinity(0), 1000.0, 'nodes')     # --cpus auto
+    plan = _auto_plan()                                             # --cpus auto
     assert suite['cpus']['plan'] == (plan.spec() if plan else 'none'), suite['cpus']
     assert set(suite['exit_codes'].values()) == {0}
     # every node reported on /diagnostics
@@ -110,15 +110,34 @@ def test_lockstep_run_equals_simulate(run_mre, tmp_path, layout):
     assert doc['suite']['layout'] == {'split': 'split', 'single-process': 'single'}.get(key, key)
     for name in COLUMNS:
         np.testing.assert_array_equal(cols[name], reference.columns[name], err_msg=name)
-    # run.json writes NaN (a run that does not settle) as null, as `mre simulate` does
-    assert doc['metrics'] == {k: (None if v != v else v) for k, v in reference.metrics.items()}
+    # run.json writes NaN (a run that does not settle) as null, as `mre simulate` does;
+    # the run's metrics are running sums over the streamed rows (another order of the
+    # same additions as numpy's): equal to within a few ulp
+    want = reference.metrics
+    assert set(doc['metrics']) == set(want)
+    for k, v in want.items():
+        if v != v:
+            assert doc['metrics'][k] is None, k
+        else:
+            assert doc['metrics'][k] == pytest.approx(v, rel=1e-12), k
     assert doc['controller']['gains']['k_sliding'] == 20.0
+
+
+def _auto_plan():
+    """``--cpus auto``'s plan for a 1 kHz run here: none under the real-time default
+    (SCHED_FIFO 50 where permitted), else the loop on one CPU."""
+    from mre_control.ros.cpus import env_rt_priority
+    from mre_control.ros.process import rt_permitted
+    prio = env_rt_priority(os.environ)
+    if prio and rt_permitted(prio) is not None:
+        prio = 0                                  # the fallback: normal scheduling
+    return auto_plan(os.sched_getaffinity(0), 1000.0, 'nodes', prio)
 
 
 def _assert_pinned_as_planned(out):
     """Every thread of the run's processes on the CPUs of ``--cpus auto``'s plan: the
     loop's (plant, controller, driver) on one CPU, the observer and recorder on the rest."""
-    plan = auto_plan(os.sched_getaffinity(0), 1000.0, 'nodes')
+    plan = _auto_plan()
     if plan is None:
         return                                          # one CPU: nothing is pinned
     pids = json.loads((out / 'pids.json').read_text())
