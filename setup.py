@@ -10,18 +10,19 @@ from setuptools.command.build_ext import build_ext
 package_name = 'mre_control'
 
 # Console scripts: executable name, module and node name agree (style.md, Packaging).
-# Add one line per executable; `ros2 run mre_control <name>` finds them through
-# setup.cfg's script_dir / install_scripts.
+# Each node executable goes through mre_control/cli/executables.py (its NODE_MODULES
+# names the module), which turns a missing dependency into one line, not a traceback.
+# `ros2 run mre_control <name>` finds them through setup.cfg's script_dir / install_scripts.
 CONSOLE_SCRIPTS = [
     'mre = mre_control.cli:main',
-    'plant_simulator = mre_sim.nodes.plant_simulator:main',
-    'hysteresis_observer = mre_control.nodes.hysteresis_observer:main',
-    'switching_controller = mre_control.nodes.switching_controller:main',
-    'current_driver = mre_control.nodes.current_driver:main',
-    'state_estimator = mre_control.nodes.state_estimator:main',
-    'bag_recorder = mre_control.nodes.bag_recorder:main',
-    'bag_replay = mre_control.nodes.bag_replay:main',
-    'live_bridge = mre_control.nodes.live_bridge:main',
+    'plant_simulator = mre_control.cli.executables:plant_simulator',
+    'hysteresis_observer = mre_control.cli.executables:hysteresis_observer',
+    'switching_controller = mre_control.cli.executables:switching_controller',
+    'current_driver = mre_control.cli.executables:current_driver',
+    'state_estimator = mre_control.cli.executables:state_estimator',
+    'bag_recorder = mre_control.cli.executables:bag_recorder',
+    'bag_replay = mre_control.cli.executables:bag_replay',
+    'live_bridge = mre_control.cli.executables:live_bridge',
 ]
 
 INSTALL_REQUIRES = [

@@ -45,7 +45,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     command with one line ``mre <command>: error: ...`` and exit code 2; so does a command
     that needs a module not installed here, naming it and how to install it
     (:mod:`.requires`)."""
-    from mre_control.cli.requires import missing_module_line
+    from mre_control.cli.requires import exit_missing
     command = 'mre'
     args = argparse.Namespace()
     try:
@@ -56,11 +56,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ParameterError, OSError) as exc:
         return fail(args, exc)
     except ImportError as exc:
-        line = missing_module_line(exc, command)
-        if line is None:
-            raise
-        print(line, file=sys.stderr)
-        return 2
+        return exit_missing(exc, command)
 
 
 if __name__ == '__main__':

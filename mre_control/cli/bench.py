@@ -29,6 +29,8 @@ def _bench(args: argparse.Namespace) -> int:
         if value is not None and not value > 0:
             raise ParameterError(f'--{name.replace("_", "-")}', value, '> 0')
     runs_dir = Path(args.runs_dir) if args.runs_dir else None
+    if args.study:
+        return _study(args)
     if args.soak is not None:
         if args.offline or args.suite or args.floor or args.replay:
             raise ParameterError('--soak', args.soak,
@@ -56,6 +58,23 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _study(args: argparse.Namespace) -> int:
+    if args.offline or args.suite or args.floor or args.replay or args.soak is not None:
+        raise ParameterError('--study', True, 'used without --offline, --suite, --floor, '
+                                              '--replay and --soak')
+    batches = _floats(args.study_batches, '--study-batches')
+    if args.study_runs < 1 or args.study_trials < 0 or \
+            any(b != int(b) for b in batches or ()):
+        raise ParameterError('--study-runs', args.study_runs,
+                             'runs >= 1, trials >= 0, whole batch sizes')
+    from mre_control.studies import bench as study_bench
+    argv = ['--runs', str(args.study_runs), '--trials', str(args.study_trials),
+            '--out', args.out or 'out/bench_study.json']
+    if batches:
+        argv += ['--batches', ','.join(str(int(b)) for b in batches)]
+    return study_bench.main(argv, command=['mre', *sys.argv[1:]])
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Add ``mre bench`` to the subcommands."""
     bench = sub.add_parser(
@@ -80,6 +99,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                                                'recording (default 600 s); nothing else')
     bench.add_argument('--soak-interval', type=float, default=5.0, metavar='SECONDS',
                        help='soak: seconds between samples of memory, CPU and latency')
+    bench.add_argument('--study', action='store_true',
+                       help='mre study on Dask: runs/s for 1 and 2 workers and several '
+                            'batch sizes, the 1 -> 2 scaling efficiency, the overhead per '
+                            'task, and the two ways of tuning on Dask; nothing else')
+    bench.add_argument('--study-runs', type=int, default=512, metavar='N',
+                       help='study: runs per measurement (default 512)')
+    bench.add_argument('--study-batches', default=None, metavar='N,N,...',
+                       help='study: batch sizes (runs per task; default 1,8,32,128)')
+    bench.add_argument('--study-trials', type=int, default=24, metavar='N',
+                       help='study: tuning trials per method (0: skip; default 24)')
     bench.add_argument('--quick', action='store_true',
                        help='smoke configuration: 1 repeat, 2 s suite runs at 1000 Hz only')
     bench.add_argument('--repeats', type=int, default=None,
@@ -99,5 +128,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                        help="keep every run's output here (default: a temporary directory, "
                             'removed)')
     bench.add_argument('--out', default=None,
-                       help='JSON output file (default out/bench.json; --soak: out/soak.json)')
+                       help='JSON output file (default out/bench.json; --soak: out/soak.json; '
+                            '--study: out/bench_study.json)')
     bench.set_defaults(func=_bench)

@@ -8,6 +8,7 @@ that ``install_requires`` names, which a ROS install (colcon, rosdep) may lack.
 from __future__ import annotations
 
 from pathlib import Path
+import sys
 
 ROS_SETUP = Path('/opt/ros/jazzy/setup.bash')
 """The ROS 2 Jazzy environment of an apt install."""
@@ -47,3 +48,13 @@ def missing_module_line(exc: ImportError, command: str = 'mre',
     if hint is None:
         return None
     return f'{command}: needs the Python module {module}, not installed here: {hint}'
+
+
+def exit_missing(exc: ImportError, command: str = 'mre') -> int:
+    """Print :func:`missing_module_line` on stderr and return exit code 2; re-raise
+    ``exc`` when it is not a missing dependency (a bug, which keeps its traceback)."""
+    line = missing_module_line(exc, command)
+    if line is None:
+        raise exc
+    print(line, file=sys.stderr)
+    return 2

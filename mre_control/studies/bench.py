@@ -1,6 +1,7 @@
 """Study throughput on Dask: numbers, never pass/fail (docs/studies.md).
 
-``python -m mre_control.studies.bench [--runs N] [--out FILE]`` measures, on a
+``mre bench --study`` (or ``python -m mre_control.studies.bench [--runs N] [--out FILE]``)
+measures, on a
 LocalCluster of 1 and of 2 workers, runs/s and closed-loop steps/s of a fixed set of
 runs for several batch sizes, the scaling efficiency from 1 to 2 workers, the round trip
 of an empty task (the overhead per task), and, for tuning, ask-and-tell batches against
@@ -88,7 +89,7 @@ def run(runs: int, batches: Sequence[int], trials: int) -> dict[str, Any]:
     """Every figure of the module doc, as a JSON-ready dict."""
     from distributed import Client, LocalCluster
 
-    from mre_control.bench import machine_info
+    from mre_control.bench.main import machine_info
     from mre_control.studies.output import versions
     result: dict[str, Any] = {'machine': machine_info(), 'versions': versions(),
                               'runs': runs, 'scenario': 'iso_C, 1 s at 1 kHz, proposed',
@@ -130,7 +131,7 @@ def report(result: dict[str, Any]) -> str:
     return '\n'.join(lines)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None, command: Sequence[str] | None = None) -> int:
     """Entry point: print the table, write the JSON."""
     p = argparse.ArgumentParser(prog='python -m mre_control.studies.bench',
                                 description=__doc__.split('\n\n')[0])
@@ -140,7 +141,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument('--out', default='out/bench_study.json', help='JSON output')
     args = p.parse_args(argv)
     result = run(args.runs, [int(b) for b in args.batches.split(',')], args.trials)
-    result['command'] = ['python', '-m', 'mre_control.studies.bench', *sys.argv[1:]]
+    result['command'] = list(command or ['python', '-m', 'mre_control.studies.bench',
+                                         *(sys.argv[1:] if argv is None else argv)])
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=2, default=str) + '\n')
     print(report(result))

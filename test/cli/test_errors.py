@@ -66,6 +66,10 @@ CASES = [
     (['study', MISSING, '--workers', '0'], 'study', MISSING),
     (['tune', MISSING, '--workers', '0'], 'tune', MISSING),
     (['bench', '--repeats', '0'], 'bench', '--repeats'),
+    (['bench', '--study', '--suite'], 'bench', '--study'),
+    (['bench', '--study', '--study-runs', '0'], 'bench', '--study-runs'),
+    (['bench', '--study', '--study-batches', '2.5'], 'bench', '--study-runs'),
+    (['bench', '--study', '--study-batches', 'x'], 'bench', '--study-batches'),
     ([], '', 'required'),
 ]
 
