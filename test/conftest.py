@@ -34,6 +34,12 @@ if not any(ep.value == 'mre_control.testing'
 # 5 s participant lease lets a node a test SIGKILLs leave the graph before later tests
 # count subscribers (Fast DDS's default keeps it there for 20 s).
 local_dds_env(os.environ)
+# Normal scheduling for every process the tests start (MRE_RT_PRIORITY=0), unless the
+# caller sets it: under the real-time default, a loaded 2-core machine has almost no CPU
+# left for the tests' own normal-priority clients (an `mre param get` took 159 s beside
+# a run at load 12-17, against 21 s with normal scheduling). The default itself is tested
+# where it is the subject (test/ros/test_process.py, test/e2e/test_mre_run.py).
+os.environ.setdefault('MRE_RT_PRIORITY', '0')
 
 
 class Ros:

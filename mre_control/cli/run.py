@@ -848,6 +848,7 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
         'executor': os.environ.get('MRE_EXECUTOR', 'events'),
         'domain_id': domain, 'domain_source': lease.source,
         'discovery_range': env['ROS_AUTOMATIC_DISCOVERY_RANGE'],
+        'rt_priority': env_rt_priority(env),
         'cpus': {'plan': env[CPUS_ENV],
                  'loop': sorted(cpus.loop) if cpus is not None else [],
                  'side': sorted(cpus.side) if cpus is not None else []},

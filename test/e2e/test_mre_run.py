@@ -16,6 +16,7 @@ import psutil
 import pytest
 
 from mre_control.ros.cpus import auto_plan
+from mre_control.ros.process import rt_permitted
 from mre_control.runtime.suite import NODE_NAMES
 from mre_sim.simulation import COLUMNS, config_from_settings, simulate
 
@@ -32,12 +33,14 @@ def _read(out: Path):
 
 @pytest.fixture(scope='module')
 def real_time_run(ros_env, tmp_path_factory):
-    """One 3 s real-time ``mre run`` (the default suite), shared by the tests below:
-    the CompletedProcess, run.json and the time series."""
+    """One 3 s real-time ``mre run`` (the default suite, real-time scheduling as by
+    default: no MRE_RT_PRIORITY), shared by the tests below: the CompletedProcess,
+    run.json and the time series."""
     import sys
     out = tmp_path_factory.mktemp('rt') / 'out'
+    env = {k: v for k, v in ros_env.items() if k != 'MRE_RT_PRIORITY'}
     done = subprocess.run([sys.executable, '-m', 'mre_control.cli', 'run', '--duration', '3',
-                           '--out', str(out), '--quiet'], env=ros_env, text=True,
+                           '--out', str(out), '--quiet'], env=env, text=True,
                           cwd=Path(__file__).resolve().parents[2], capture_output=True,
                           timeout=120)
     assert done.returncode == 0, done.stdout + done.stderr
@@ -49,9 +52,12 @@ def test_real_time_run_closes_the_loop(real_time_run):
     done, doc, cols = real_time_run
     suite = doc['suite']
     assert suite['end'] == 'finished' and suite['died'] == []
-    plan = _auto_plan()                                             # --cpus auto
+    plan = _auto_plan({})                     # --cpus auto, the real-time default
     assert suite['cpus']['plan'] == (plan.spec() if plan else 'none'), suite['cpus']
     assert set(suite['exit_codes'].values()) == {0}
+    # real time by default where permitted (SCHED_FIFO 50), else the documented fallback
+    want = 50 if rt_permitted(50) is None else 0
+    assert suite['rt_priority'] == want, suite['rt_priority']
     # every node reported on /diagnostics
     assert set(suite['diagnostics']) >= {'plant_simulator', 'hysteresis_observer',
                                          'switching_controller', 'current_driver'}
@@ -123,12 +129,12 @@ def test_lockstep_run_equals_simulate(run_mre, tmp_path, layout):
     assert doc['controller']['gains']['k_sliding'] == 20.0
 
 
-def _auto_plan():
-    """``--cpus auto``'s plan for a 1 kHz run here: none under the real-time default
-    (SCHED_FIFO 50 where permitted), else the loop on one CPU."""
+def _auto_plan(environ=None):
+    """``--cpus auto``'s plan for a 1 kHz run here with ``environ`` (default: this
+    process's): none under real-time scheduling (the default: SCHED_FIFO 50 where
+    permitted), else the loop on one CPU."""
     from mre_control.ros.cpus import env_rt_priority
-    from mre_control.ros.process import rt_permitted
-    prio = env_rt_priority(os.environ)
+    prio = env_rt_priority(os.environ if environ is None else environ)
     if prio and rt_permitted(prio) is not None:
         prio = 0                                  # the fallback: normal scheduling
     return auto_plan(os.sched_getaffinity(0), 1000.0, 'nodes', prio)
