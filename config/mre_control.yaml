@@ -262,7 +262,7 @@ state_estimator:
     acc_prior_sd: 20.0
     # Rejected or missing samples in a row after which a channel is lost (degraded, /diagnostics WARN) [-]. (range [1, 100000])
     missing_limit: 20
-    # A sensor topic with no message for this long [s] is missing: /diagnostics WARN, and samples no longer wait for it. (range [0.001, 60.0])
+    # A sensor topic with no message for this long [s] is missing: /diagnostics WARN, and samples no longer wait for it (not in lockstep: there wall time says nothing, and a sample waits for every channel until a newer sample arrives). (range [0.001, 60.0])
     sensor_timeout: 0.05
     # Subscribers of /mre/state to wait for before subscribing to the sensor topics [-] (so the plant, which waits for this node on them, starts once the whole loop is matched). (range [0, 100]; read-only)
     min_subscribers: 2

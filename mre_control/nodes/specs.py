@@ -420,7 +420,9 @@ def estimator_specs() -> list[ParamSpec]:
     return out + [
         initial_current_spec(),
         _spec('sensor_timeout', 0.05, 'A sensor topic with no message for this long [s] is '
-              'missing: /diagnostics WARN, and samples no longer wait for it.', 1e-3, 60.0),
+              'missing: /diagnostics WARN, and samples no longer wait for it (not in lockstep: '
+              'there wall time says nothing, and a sample waits for every channel until a '
+              'newer sample arrives).', 1e-3, 60.0),
         _spec('min_subscribers', len(LOOP_READERS), 'Subscribers of /mre/state to wait for '
               'before subscribing to the sensor topics [-] (so the plant, which waits for '
               'this node on them, starts once the whole loop is matched).', 0, 100,

@@ -186,9 +186,11 @@ class StateEstimatorNode(ControlPathNode):
         self._flush(newest=stamp)
 
     def _check_sensors(self) -> None:
-        """Flag the channels silent for sensor_timeout (samples stop waiting for them)."""
+        """Flag the channels silent for sensor_timeout (samples stop waiting for them).
+        Not in lockstep: a stalled machine would then change the run (the plant waits for
+        the loop; a lost message still shows as a newer sample, which flushes the old)."""
         now = time.monotonic()
-        if not self.heard:
+        if not self.heard or self.lockstep:
             return
         for c in CHANNELS:
             if now - self.heard[c] > self.values['sensor_timeout'] and c not in self.missing:

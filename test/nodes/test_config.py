@@ -66,11 +66,13 @@ def test_launch_file_starts_the_table_with_the_params_file():
 
 def test_the_launch_cpu_plan_is_mre_runs_auto_for_the_params_files_rate(tmp_path):
     from mre_control.runtime.suite import launch_cpu_plan
-    assert launch_cpu_plan(PARAMS, {}, allowed={0, 1}) == '1/0'        # 1000 Hz: pinned
-    assert launch_cpu_plan(PARAMS, {}, allowed={0}) == 'none'
+    normal = {'MRE_RT_PRIORITY': '0'}
+    assert launch_cpu_plan(PARAMS, normal, allowed={0, 1}) == '1/0'    # 1000 Hz: pinned
+    assert launch_cpu_plan(PARAMS, normal, allowed={0}) == 'none'
     assert launch_cpu_plan(PARAMS, {'MRE_RT_PRIORITY': '50'}, allowed={0, 1}) == 'none'
+    assert launch_cpu_plan(PARAMS, {}, allowed={0, 1}) == 'none'       # real time: default
     assert launch_cpu_plan(PARAMS, {'MRE_CPUS': '0/1'}, allowed={0, 1}) == '0/1'
-    assert launch_cpu_plan(PARAMS, {'MRE_CPUS': 'auto'}, allowed={0, 1}) == '1/0'
+    assert launch_cpu_plan(PARAMS, {**normal, 'MRE_CPUS': 'auto'}, allowed={0, 1}) == '1/0'
     fast = tmp_path / 'fast.yaml'
     fast.write_text('plant_simulator:\n  ros__parameters:\n    rate_hz: 2000.0\n')
     assert launch_cpu_plan(fast, {}, allowed={0, 1}) == 'none'        # one CPU too few
@@ -118,11 +120,11 @@ def test_the_launch_file_sets_the_cpu_plan_before_it_starts_the_nodes(monkeypatc
     """MRE_CPUS comes from the params files, before the nodes."""
     import os
 
-    from mre_control.ros.cpus import auto_plan
+    from mre_control.ros.cpus import DEFAULT_RT_PRIORITY, auto_plan
     entities = _launch_description(monkeypatch)
     opaque = [e[2]['function'] for e in entities if e[0] == 'opaque']
     assert [f.__name__ for f in opaque] == ['cpu_plan', 'nodes']   # plan first
-    plan = auto_plan(os.sched_getaffinity(0), 1000.0, 'nodes')
+    plan = auto_plan(os.sched_getaffinity(0), 1000.0, 'nodes', DEFAULT_RT_PRIORITY)
     (env,) = opaque[0]({'params_file': str(PARAMS), 'extra_params_file': ''})
     assert env == ('env', ('MRE_CPUS', plan.spec() if plan else 'none'), {})
 

@@ -50,10 +50,10 @@ class Rig:
         self.out = ros.collect(JointState, TOPICS['state'], sensor_qos())
         assert ros.spin_until(lambda: self.node.sensor_subs), 'never subscribed'
         from sensor_msgs.msg import Imu
-        self.pubs = {'acc_s': ros.publisher(Imu, TOPICS['sprung_imu'], sensor_qos()),
-                     'acc_u': ros.publisher(Imu, TOPICS['unsprung_imu'], sensor_qos()),
-                     'deflection': ros.publisher(JointState, TOPICS['deflection'],
-                                                 sensor_qos())}
+        qos = sensor_qos(reliable=bool(params.get('lockstep')))  # as the node takes them
+        self.pubs = {'acc_s': ros.publisher(Imu, TOPICS['sprung_imu'], qos),
+                     'acc_u': ros.publisher(Imu, TOPICS['unsprung_imu'], qos),
+                     'deflection': ros.publisher(JointState, TOPICS['deflection'], qos)}
         self.current = ros.publisher(JointState, TOPICS['current'], command_qos())
 
     def sample(self, k: int, acc_s=None, acc_u=None, deflection=None, names=('absorber',),
@@ -145,7 +145,7 @@ def test_bad_readings_are_counted_and_never_reach_the_state(ros):
 
 def test_missing_sensor_warns_and_the_state_goes_on(ros):
     from diagnostic_msgs.msg import DiagnosticStatus
-    rig = Rig(ros, sensor_timeout=0.3, missing_limit=5)
+    rig = Rig(ros, sensor_timeout=1.0, missing_limit=5)   # well above a loaded stall
     raws = _readings(400)
     for k in range(3):
         rig.sample(k, *raws[k])
@@ -174,6 +174,23 @@ def test_missing_sensor_warns_and_the_state_goes_on(ros):
     out = rig.sample(k + 2, *raws[k + 2])
     assert not rig.node.output.degraded
     assert math.isfinite(_state(out)[0])
+
+
+def test_in_lockstep_a_stall_does_not_make_a_sensor_missing(ros):
+    """Lockstep: a channel late by far more than sensor_timeout (a stalled machine)
+    is waited for, so the sample is answered from all three channels."""
+    rig = Rig(ros, sensor_timeout=0.05, lockstep=True)
+    raws = _readings(4)
+    for k in range(2):
+        rig.sample(k, *raws[k])
+        rig.command(k, 0.0)              # in lockstep the next sample waits for it
+    rig.sample(2, *raws[2][:2], expect=False)          # the deflection is late ...
+    ros.spin_for(0.5)                                  # ... 10x sensor_timeout
+    assert rig.node.missing == set()
+    rig.pubs['deflection'].publish(_joint(T0 + 2 * DT_NS, ('absorber',), [raws[2][2]]))
+    assert ros.spin_until(lambda: len(rig.out) == 3, timeout=5.0)
+    assert rig.node.counters['incomplete'] == 0
+    assert rig.node.core.rejected['deflection_missing'] == 0
 
 
 def test_refused_parameter_leaves_the_node_unchanged(ros):
