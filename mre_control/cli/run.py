@@ -909,21 +909,32 @@ def _from_bag(bag: Path, since_ns: int, part: Any, csv_path: Path, rate: float,
     return writer
 
 
+READBACK_MAX_SAMPLES = 600_000
+"""Longest run whose timeseries.csv is read back for every metric (10 min at 1 kHz;
+the table then takes about 0.2 kB per sample, some 120 MB) [samples]."""
+
+
 def _final_metrics(writer: Any, csv_path: Path, cfg: Any
                    ) -> tuple[dict[str, float], tuple[str, ...]]:
     """The run's metrics and the columns of its timeseries.csv. Every metric
     (:func:`mre_sim.simulation.run_all_metrics`: the ISO 2631 comfort weighting and the
     spectra need the whole series) from the finished file, over its complete rows; if
-    the file could not be written whole (a full disk), the writer's running ride
+    the file could not be written whole (a full disk), or the run is longer than
+    :data:`READBACK_MAX_SAMPLES` (memory would grow with it), the writer's running ride
     metrics, which saw every row."""
     from mre_control.bag.stream import COMPLETE_KEYS
     from mre_sim.simulation import run_all_metrics
     columns = tuple(writer.csv_columns)
     if writer.error is not None or not csv_path.is_file():
         return writer.metrics.result(), columns
+    if writer.rows_written > READBACK_MAX_SAMPLES:
+        print(f'mre run: {writer.rows_written} samples (more than {READBACK_MAX_SAMPLES}): '
+              'the running ride metrics only; the comfort and spectral metrics of '
+              f'{csv_path.name} need the whole series in memory', file=sys.stderr)
+        return writer.metrics.result(), columns
     import numpy as np
-    # The one place where memory is proportional to the run's length: the whole series,
-    # read back once, after the run (about 0.2 kB per sample).
+    # The one place where memory is proportional to the run's length (bounded above):
+    # the whole series, read back once, after the run.
     try:
         table = np.loadtxt(csv_path, delimiter=',', skiprows=1, ndmin=2)
     except (OSError, ValueError) as exc:

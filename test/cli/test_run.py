@@ -156,3 +156,32 @@ def test_mre_run_warns_once_and_runs_every_process_normally(monkeypatch, capsys)
     args = argparse.Namespace(rt_priority=0)           # off: nothing to say
     run_cli._rt_fallback(args)
     assert capsys.readouterr().err == ''
+
+
+def test_a_run_longer_than_the_read_back_limit_keeps_to_the_running_metrics(
+        tmp_path, monkeypatch, capsys):
+    """Past READBACK_MAX_SAMPLES, timeseries.csv is not read back (memory would grow
+    with the run): the metrics are the writer's running ones, with one line saying so;
+    below it, every metric of the whole series, whose ride metrics agree with them."""
+    import numpy as np
+
+    from mre_control.bag.stream import TimeseriesWriter
+    from mre_control.cli import run as run_cli
+    from mre_sim.simulation import config_from_settings, simulate
+    cfg = config_from_settings('bump', 'skyhook', duration=0.5)
+    res = simulate(cfg)
+    csv_path = tmp_path / 'timeseries.csv'
+    writer = TimeseriesWriter(csv_path, 1.0 / cfg.dt)
+    cols = {**res.columns, 'applied_current': res.columns['current']}
+    rows = np.column_stack([cols[c] for c in writer.columns])
+    for k, row in enumerate(rows):
+        writer.add(1_000_000_000 + k * int(round(cfg.dt * 1e9)), row.copy())
+    writer.close()
+    assert writer.rows_written == len(rows)
+    full, _ = run_cli._final_metrics(writer, csv_path, cfg)
+    monkeypatch.setattr(run_cli, 'READBACK_MAX_SAMPLES', len(rows) - 1)
+    running, _ = run_cli._final_metrics(writer, csv_path, cfg)
+    assert f'{len(rows)} samples (more than {len(rows) - 1})' in capsys.readouterr().err
+    assert set(running) < set(full)            # the comfort and spectral ones left out
+    for key in running:
+        assert running[key] == pytest.approx(full[key], rel=1e-9, nan_ok=True), key
