@@ -49,8 +49,9 @@ _TYPES = {**{key: suite.TOPICS[topic][0] for topic, key in BAG_TOPICS.items()},
 
 
 def series_columns() -> tuple[str, ...]:
-    """The columns of timeseries.csv (``simulation.COLUMNS``)."""
-    from mre_sim.simulation import COLUMNS
+    """The columns of timeseries.csv (:data:`mre_control.core.scenarios.COLUMNS`, as the
+    offline loop writes them)."""
+    from mre_control.core.scenarios import COLUMNS
     return tuple(COLUMNS)
 
 
