@@ -9,19 +9,42 @@ from typing import Any, Iterator
 CONNECT_TIMEOUT_S = 3.0
 """How long to try to reach a ``--scheduler`` before refusing it [s]."""
 
+WORKER_CONFIG = {
+    'distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_': None,
+    'distributed.worker.profile.enabled': False,
+}
+"""Dask settings of the LocalCluster's workers (docs/studies.md, Throughput).
+
+Dask's nanny starts a worker with ``MALLOC_TRIM_THRESHOLD_=65536``; setting it turns off
+glibc's sliding mmap threshold, so every array over 128 KiB (a run's columns, the metric
+temporaries) is mapped and unmapped anew: about 145 page faults and 0.6 ms of system
+time per 1 s run, a quarter of the run. None leaves glibc's defaults. The statistical
+profiler samples the worker's stacks every 10 ms for a dashboard the command does not
+start (2 % of a core per idle worker)."""
+
 
 class ClusterError(RuntimeError):
     """The scheduler cannot be reached or the local cluster cannot start."""
 
 
+def local_cluster(workers: int) -> Any:
+    """A started ``LocalCluster`` of ``workers`` single-thread worker processes with
+    :data:`WORKER_CONFIG`, no dashboard, quiet logs."""
+    import dask
+    from distributed import LocalCluster
+    # the nanny reads its worker's environment when it is made, inside the constructor
+    with dask.config.set(WORKER_CONFIG):
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                            dashboard_address=None, silence_logs=40)
+
+
 @contextlib.contextmanager
 def dask_client(scheduler: str | None, workers: int | None) -> Iterator[tuple[Any, dict]]:
     """``(client, where)``: a Client of ``scheduler`` (``tcp://HOST:PORT``) or of a new
-    ``LocalCluster(n_workers=workers, threads_per_worker=1, processes=True)`` (default
-    ``os.cpu_count()`` workers), closed on exit with its worker processes. ``where``
-    describes it for study.json."""
+    :func:`local_cluster` of ``workers`` (default ``os.cpu_count()``), closed on exit
+    with its worker processes. ``where`` describes it for study.json."""
     import dask
-    from distributed import Client, LocalCluster
+    from distributed import Client
     if scheduler is not None:
         try:
             with dask.config.set({'distributed.comm.timeouts.connect':
@@ -38,8 +61,7 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator[tuple[An
             client.close()
         return
     n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=40)
+    cluster = local_cluster(n)
     client = Client(cluster)
     try:
         yield client, {'scheduler': cluster.scheduler_address, 'cluster': 'LocalCluster',

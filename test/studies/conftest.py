@@ -10,10 +10,11 @@ import pytest
 
 @pytest.fixture(scope='module')
 def client() -> Iterator[Any]:
-    """A Dask client of LocalCluster(n_workers=2, threads_per_worker=1, processes=True)."""
-    from distributed import Client, LocalCluster
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=40)
+    """A Dask client of the commands' LocalCluster (cluster.local_cluster) of 2 workers."""
+    from distributed import Client
+
+    from mre_control.studies.cluster import local_cluster
+    cluster = local_cluster(2)
     c = Client(cluster)
     yield c
     c.close()
