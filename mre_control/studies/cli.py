@@ -136,5 +136,5 @@ def _pareto(rows: list, out: Path, spec_name: str, runs: int) -> list[str]:
 
 def run_tune(args: argparse.Namespace) -> int:
     """Run ``mre tune``."""
-    from mre_control.studies.tune import run_tune_command
+    from mre_control.studies.tune_command import run_tune_command
     return run_tune_command(args)

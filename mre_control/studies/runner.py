@@ -7,11 +7,12 @@ the same to the bit for any batch size and number of workers (test/studies).
 """
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 import itertools
 import math
 import time
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -117,6 +118,34 @@ class Outcome:
     wall_s: float
 
 
+def completed(tasks: Sequence[Task], client: Any | None
+              ) -> Iterator[tuple[int, list[dict[str, Any]]]]:
+    """``(position in tasks, rows)`` of each task as it finishes: here in order, or on a
+    Dask ``client`` in the order they finish (a task whose worker was lost gives failed
+    rows). Stopping the iteration (Ctrl-C included) cancels the unfinished tasks."""
+    if client is None:
+        for i, task in enumerate(tasks):
+            yield i, run_task(task)
+        return
+    from distributed import as_completed
+    # one map: the scheduler takes the tasks in one message, not one message per task
+    futures = client.map(run_task, list(tasks), pure=False)
+    position = {f.key: i for i, f in enumerate(futures)}
+    try:
+        for fut in as_completed(futures):
+            i = position[fut.key]
+            try:
+                result = fut.result()
+            except Exception as exc:  # noqa: BLE001 -- a lost worker fails its task
+                result = [failed_row(j, f'task failed: {type(exc).__name__}: {exc}')
+                          for j, _ in tasks[i].runs]
+            yield i, result
+    finally:
+        unfinished = [f for f in futures if not f.done()]
+        if unfinished:
+            client.cancel(unfinished)
+
+
 def execute(tasks: Sequence[Task], client: Any | None,
             progress: Callable[[int, int], None] | None = None,
             total: int | None = None) -> Outcome:
@@ -126,34 +155,15 @@ def execute(tasks: Sequence[Task], client: Any | None,
     rows: dict[int, dict[str, Any]] = {}
     start = time.perf_counter()
     interrupted = False
-
-    def take(task: Task, result: list[dict[str, Any]]) -> None:
-        for row in result:
-            rows[row['index']] = row
-        if progress is not None:
-            progress(len(rows), total)
-
-    futures: list = []
     try:
-        if client is None:
-            for task in tasks:
-                take(task, run_task(task))
-        else:
-            from distributed import as_completed
-            futures = [client.submit(run_task, t, pure=False) for t in tasks]
-            owner = {f.key: t for f, t in zip(futures, tasks)}
-            for fut in as_completed(futures):
-                task = owner[fut.key]
-                try:
-                    result = fut.result()
-                except Exception as exc:  # noqa: BLE001 -- a lost worker fails its task
-                    result = [failed_row(i, f'task failed: {type(exc).__name__}: {exc}')
-                              for i, _ in task.runs]
-                take(task, result)
+        with contextlib.closing(completed(tasks, client)) as results:
+            for _, result in results:
+                for row in result:
+                    rows[row['index']] = row
+                if progress is not None:
+                    progress(len(rows), total)
     except KeyboardInterrupt:
         interrupted = True
-        if futures:
-            client.cancel(futures)
     return Outcome(rows, interrupted, time.perf_counter() - start)
 
 

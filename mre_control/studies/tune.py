@@ -13,18 +13,16 @@ roads. The result depends on the seed and on the batch (the number of workers), 
 """
 from __future__ import annotations
 
-import argparse
+import contextlib
 from dataclasses import dataclass, fields, replace
 import itertools
 import math
 from pathlib import Path
-import sys
-import time
 from typing import Any, Mapping, Sequence
 
 from mre_control.studies import engine as E
 from mre_control.studies.metrics import UNITS
-from mre_control.studies.runner import Task, run_task
+from mre_control.studies.runner import Task, completed
 from mre_control.studies.spec import (
     RunConfig,
     SpecError,
@@ -208,10 +206,25 @@ def task_of(spec: TuneSpec, roads: Sequence[RunConfig], gains: Mapping[str, Any]
 
 
 def evaluate(tasks: Sequence[Task], client: Any | None) -> list[list[dict[str, Any]]]:
-    """Rows of each task, in task order (on Dask: all at once)."""
-    if client is None:
-        return [run_task(t) for t in tasks]
-    return client.gather(client.map(run_task, list(tasks), pure=False))
+    """Rows of each task, in task order (on Dask: all at once; Ctrl-C cancels them)."""
+    done, interrupted = finished(tasks, client)
+    if interrupted:
+        raise KeyboardInterrupt
+    return [done[i] for i in range(len(tasks))]
+
+
+def finished(tasks: Sequence[Task], client: Any | None
+             ) -> tuple[dict[int, list[dict[str, Any]]], bool]:
+    """Rows of each task that finished, by position in ``tasks``, and whether Ctrl-C
+    stopped the others (they are cancelled)."""
+    done: dict[int, list[dict[str, Any]]] = {}
+    try:
+        with contextlib.closing(completed(tasks, client)) as results:
+            for i, rows in results:
+                done[i] = rows
+    except KeyboardInterrupt:
+        return done, True
+    return done, False
 
 
 def score(spec: TuneSpec, rows: Sequence[Mapping[str, Any]],
@@ -232,7 +245,7 @@ def score(spec: TuneSpec, rows: Sequence[Mapping[str, Any]],
         cons[name] = (worst - limit) if math.isfinite(worst) else 1e300
     return {'objective': objective, 'constraints': cons,
             'feasible': all(v <= 0 for v in cons.values()) and math.isfinite(objective),
-            'means': {k: _mean([r[k] for r in rows]) for k in UNITS}}
+            'means': {k: finite_mean([r[k] for r in rows]) for k in UNITS}}
 
 
 def objective_text(spec: TuneSpec) -> str:
@@ -242,7 +255,8 @@ def objective_text(spec: TuneSpec) -> str:
     return f'{spec.objective} / {spec.reference} on the same road [-]'
 
 
-def _mean(values: Sequence[float]) -> float:
+def finite_mean(values: Sequence[float]) -> float:
+    """Mean of the finite values (NaN if there is none)."""
     finite = [v for v in values if math.isfinite(v)]
     return sum(finite) / len(finite) if finite else math.nan
 
@@ -276,30 +290,44 @@ def reference_values(spec: TuneSpec, roads: Sequence[RunConfig], client: Any | N
 
 
 def optimise(spec: TuneSpec, client: Any | None, parallel: int, engine: str,
-             progress: Any = None) -> tuple[Any, list[dict[str, Any]]]:
-    """Ask-and-tell in batches of ``parallel`` trials; returns the study and one record
-    per trial (params, objective, constraints, feasible, mean metrics)."""
-    import optuna
+             progress: Any = None) -> tuple[Any, list[dict[str, Any]], bool]:
+    """Ask-and-tell in batches of ``parallel`` trials; returns the study, one record
+    per finished trial (params, objective, constraints, feasible, mean metrics) and
+    whether Ctrl-C stopped it (the trials finished by then are kept, those of the batch
+    under way included)."""
     study = make_study(spec.seed)
-    reference = reference_values(spec, spec.training, client, engine)
     space = _suggest_space(spec)
     records: list[dict[str, Any]] = []
-    while len(records) < spec.trials:
-        batch = [study.ask(space) for _ in range(min(parallel, spec.trials - len(records)))]
-        results = evaluate([task_of(spec, spec.training, t.params, engine) for t in batch],
-                           client)
-        for trial, rows in zip(batch, results):
-            s = score(spec, rows, reference)
-            for key, value in s['constraints'].items():
-                trial.set_constraint(key, value)
-            if math.isfinite(s['objective']):
-                study.tell(trial, s['objective'])
-            else:
-                study.tell(trial, state=optuna.trial.TrialState.FAIL)
-            records.append({'trial': trial.number, **trial.params, **s})
-        if progress is not None:
-            progress(len(records), spec.trials)
-    return study, records
+    try:
+        reference = reference_values(spec, spec.training, client, engine)
+        while len(records) < spec.trials:
+            batch = [study.ask(space)
+                     for _ in range(min(parallel, spec.trials - len(records)))]
+            done, interrupted = finished(
+                [task_of(spec, spec.training, t.params, engine) for t in batch], client)
+            # told in trial order: what TPE sees does not depend on which finished first
+            records += [_tell(study, spec, batch[i], done[i], reference) for i in sorted(done)]
+            if progress is not None:
+                progress(len(records), spec.trials)
+            if interrupted:
+                return study, records, True
+    except KeyboardInterrupt:                 # in the sampler, between batches
+        return study, records, True
+    return study, records, False
+
+
+def _tell(study: Any, spec: TuneSpec, trial: Any, rows: Sequence[Mapping[str, Any]],
+          reference: Sequence[float] | None) -> dict[str, Any]:
+    """Score a trial's rows, tell the study (constraints first) and return its record."""
+    import optuna
+    s = score(spec, rows, reference)
+    for key, value in s['constraints'].items():
+        trial.set_constraint(key, value)
+    if math.isfinite(s['objective']):
+        study.tell(trial, s['objective'])
+    else:
+        study.tell(trial, state=optuna.trial.TrialState.FAIL)
+    return {'trial': trial.number, **trial.params, **s}
 
 
 def best_record(records: Sequence[Mapping[str, Any]]) -> Mapping[str, Any] | None:
@@ -324,115 +352,3 @@ def params_yaml(spec: TuneSpec, gains: Mapping[str, Any], header: Sequence[str])
            node_sections({'strategy': spec.strategy, **base, **gains}).items()}
     text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=False)
     return ''.join(f'# {line}\n' for line in header) + text
-
-
-def heldout_table(spec: TuneSpec, best: Sequence[Mapping[str, Any]],
-                  baseline: Sequence[Mapping[str, Any]]) -> tuple[list[dict[str, Any]], str]:
-    """Per held-out road: the objective and constraint metrics of the tuned and the
-    baseline (the spec's base) gains; and that as a text table with units."""
-    metrics = list(dict.fromkeys([spec.objective, *(n for n, _ in spec.constraints)]))
-    rows = []
-    for rc, b, o in zip(spec.heldout, sorted(best, key=lambda r: r['index']),
-                        sorted(baseline, key=lambda r: r['index'])):
-        rows.append({'road': road_label(rc), 'tuned': {m: b[m] for m in metrics},
-                     'baseline': {m: o[m] for m in metrics},
-                     'tuned_status': b['status'], 'baseline_status': o['status']})
-    width = max(len(r['road']) for r in rows)
-    head = ''.join(f'  {m + " [" + UNITS[m] + "]":>26s}' for m in metrics)
-    lines = [f'{"held-out road":{width}s}  {"gains":8s}' + head]
-    for r in rows:
-        for which in ('tuned', 'baseline'):
-            cells = ''.join(f'  {r[which][m]:26.4g}' for m in metrics)
-            lines.append(f'{r["road"] if which == "tuned" else "":{width}s}  {which:8s}' + cells)
-    return rows, '\n'.join(lines)
-
-
-def run_tune_command(args: argparse.Namespace) -> int:
-    """``mre tune``: parse, check, optimise, write best.yaml, trials.parquet, history.png,
-    heldout.json and tune.json."""
-    from mre_control.studies import output
-    from mre_control.studies.cluster import ClusterError, worker_count
-    from mre_control.studies.progress import run_progress
-    from mre_control.studies.setup import _fail, open_cluster, prepare
-    try:
-        spec = load_tune(args.spec)
-    except SpecError as exc:
-        return _fail('tune', exc.key, exc.reason)
-    if args.trials is not None:
-        if args.trials < 1:
-            return _fail('tune', '--trials', f'{args.trials} is not >= 1')
-        spec = replace(spec, trials=args.trials)
-    engine = prepare('tune', args, spec.engine or 'auto', 'engine')
-    if isinstance(engine, int):
-        return engine
-    out = Path(args.out)
-    start = time.perf_counter()
-    try:
-        with open_cluster(args) as (client, where):
-            parallel = worker_count(client) if client is not None else 1
-            if not args.quiet:
-                print(f'tune: {spec.trials} trials of {len(spec.training)} training runs, '
-                      f'{parallel} at a time on {where["cluster"]}, engine {engine}',
-                      file=sys.stderr)
-            progress = None if args.quiet else run_progress('tune', 'trials')
-            t0 = time.perf_counter()
-            _, records = optimise(spec, client, parallel, engine, progress)
-            wall = time.perf_counter() - t0
-            best = best_record(records)
-            base_gains = {g.name: spec.base.get(g.name, getattr(
-                E.ControllerParams(), g.name)) for g in spec.gains}
-            chosen = {g.name: best[g.name] for g in spec.gains} if best else None
-            held = evaluate([task_of(spec, spec.heldout, chosen or base_gains, engine),
-                             task_of(spec, spec.heldout, base_gains, engine)], client)
-            held_ref = reference_values(spec, spec.heldout, client, engine)
-    except ClusterError as exc:
-        return _fail('tune', '--scheduler', str(exc))
-    except KeyboardInterrupt:
-        print('mre tune: interrupted', file=sys.stderr)
-        return 130
-    table_rows = [{'trial': r['trial'], **{g.name: r[g.name] for g in spec.gains},
-                   'objective': r['objective'], 'feasible': r['feasible'],
-                   **{f'violation.{k}': v for k, v in r['constraints'].items()},
-                   **{f'mean.{k}': v for k, v in r['means'].items()}} for r in records]
-    output.write_table(out / 'trials.parquet', table_rows)
-    output.history_figure([r['objective'] for r in records], [r['feasible'] for r in records],
-                          spec.objective, out / 'history.png')
-    rows, table = heldout_table(spec, held[0], held[1])
-    output.write_json(out / 'heldout.json', {
-        'gains': {'tuned': chosen, 'baseline': base_gains}, 'roads': rows,
-        'units': {m: UNITS[m] for m in rows[0]['tuned']},
-        'mean': {which: {m: _mean([r[which][m] for r in rows]) for m in rows[0]['tuned']}
-                 for which in ('tuned', 'baseline')},
-        'objective': {which: score(spec, rows_, held_ref)['objective']
-                      for which, rows_ in (('tuned', held[0]), ('baseline', held[1]))},
-        'reference': spec.reference})
-    summary = {
-        'spec_file': str(args.spec), 'spec': spec.resolved(), 'versions': output.versions(),
-        'machine': output.machine(), 'where': where, 'engine': engine,
-        'method': f'ask-and-tell, batches of {parallel} trials (one Dask task per trial)',
-        'constraints_handling': 'Trial.set_constraint (read by TPESampler): infeasible '
-                                'trials are kept and never chosen as best; failed_runs <= 0 '
-                                'is added',
-        'best': best and {'trial': best['trial'], 'gains': chosen,
-                          'objective': best['objective']},
-        'trials_feasible': sum(r['feasible'] for r in records),
-        'wall_time_s': wall, 'trials_per_s': len(records) / wall if wall > 0 else None,
-        'total_time_s': time.perf_counter() - start}
-    output.write_json(out / 'tune.json', summary)
-    print(table)
-    if best is None:
-        print(f'mre tune: no feasible trial in {len(records)}: best.yaml not written; the '
-              f'held-out table shows the baseline gains', file=sys.stderr)
-        return 1
-    header = [f'mre tune {args.spec}: {spec.strategy}, trial {best["trial"]} of '
-              f'{len(records)} (TPE seed {spec.seed}, batches of {parallel})',
-              f'objective: mean {objective_text(spec)} over {len(spec.training)} training '
-              f'roads = {best["objective"]:.6g}', 'SI units. Layer it after '
-              'the package file: mre run --params FILE, ros2 launch mre_control '
-              'suite.launch.py extra_params_file:=FILE; offline: mre simulate --params FILE']
-    (out / 'best.yaml').write_text(params_yaml(spec, chosen, header))
-    gains_text = ', '.join(f'{k}={v:.6g}' for k, v in chosen.items())
-    print(f'best: trial {best["trial"]}: {gains_text}; mean {objective_text(spec)} '
-          f'{best["objective"]:.4g} (training)\n'
-          f'written: {out / "best.yaml"}, trials.parquet, history.png, heldout.json')
-    return 0

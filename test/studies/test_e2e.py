@@ -1,6 +1,6 @@
 """End to end with real processes: a ``dask scheduler`` and two ``dask worker`` on
-127.0.0.1 serve ``mre study --scheduler``; Ctrl-C stops a study on its LocalCluster,
-keeps the finished rows and leaves no process behind."""
+127.0.0.1 serve ``mre study --scheduler``; Ctrl-C stops a study, or a tuning, on its
+LocalCluster, keeps what finished and leaves no process behind."""
 from __future__ import annotations
 
 import os
@@ -18,6 +18,7 @@ import yaml
 from mre_control.studies.output import read_table
 from mre_control.studies.runner import execute, full_rows, make_tasks
 from mre_control.studies.spec import parse_study
+from mre_sim.simulation import config_from_settings, simulate
 
 ROOT = Path(__file__).resolve().parents[2]
 DASK = Path(sys.executable).with_name('dask')
@@ -104,31 +105,64 @@ def test_study_on_a_started_scheduler_equals_in_process(cluster, tmp_path, same_
     assert study['where']['scheduler'] == cluster and study['where']['workers'] == 2
 
 
+def _interrupt(cmd: list[str], started: str) -> tuple[int, list[psutil.Process], str]:
+    """Start ``mre CMD`` in its own session, wait for a stderr line containing
+    ``started``, send SIGINT to its process group (what Ctrl-C in a terminal does):
+    ``(exit code, its process tree just before, the rest of stderr)``."""
+    proc = subprocess.Popen([sys.executable, '-m', 'mre_control.cli', *cmd], env=_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        for line in proc.stderr:
+            if started in line:
+                break
+        time.sleep(0.3)
+        tree = _tree([proc])
+        os.killpg(proc.pid, signal.SIGINT)
+        rc = proc.wait(60)
+        return rc, tree, proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
 def test_ctrl_c_writes_finished_rows_and_leaves_no_process(tmp_path):
     spec_file = tmp_path / 'spec.yaml'
     spec_file.write_text(yaml.safe_dump({'base': {'scenario': 'iso_C', 'duration': 5.0},
                                          'grid': {'road.seed': list(range(400))}}))
     out = tmp_path / 'out'
-    proc = subprocess.Popen([sys.executable, '-m', 'mre_control.cli', 'study', str(spec_file),
-                             '--out', str(out), '--workers', '2', '--batch-size', '2'],
-                            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
-    tree: list[psutil.Process] = []
-    try:
-        for line in proc.stderr:                  # wait for rows to arrive
-            tree = _tree([proc]) or tree
-            if '/400 runs' in line:
-                break
-        time.sleep(0.3)
-        tree = _tree([proc])
-        os.killpg(proc.pid, signal.SIGINT)        # what Ctrl-C in a terminal does
-        rc = proc.wait(60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    rc, tree, _ = _interrupt(['study', str(spec_file), '--out', str(out), '--workers', '2',
+                              '--batch-size', '2'], '/400 runs')
     assert rc == 130
     rows = read_table(out / 'results.parquet')
     assert 0 < len(rows) < 400 and all(r['status'] == 'ok' for r in rows)
     assert len(tree) > 1                          # the LocalCluster's processes were there
+    _, alive = psutil.wait_procs(tree, timeout=10)
+    assert not alive, f'left behind: {alive}'
+
+
+def test_ctrl_c_keeps_finished_trials_and_leaves_no_process(tmp_path):
+    spec_file = tmp_path / 'tune.yaml'
+    spec_file.write_text(yaml.safe_dump({
+        'strategy': 'skyhook', 'base': {'duration': 1.0, 'set': {'road.start': 0.05}},
+        'params': {'c_sky': {'low': 10.0, 'high': 5e4, 'log': True}}, 'trials': 2000,
+        'training': [{'scenario': 'bump'}], 'heldout': [{'scenario': 'bump'}]}))
+    out = tmp_path / 'out'
+    rc, tree, err = _interrupt(['tune', str(spec_file), '--out', str(out), '--workers', '2'],
+                               '/2000 trials')
+    assert rc == 130 and 'interrupted' in err
+    trials = read_table(out / 'trials.parquet')
+    assert 0 < len(trials) < 2000
+    numbers = [t['trial'] for t in trials]
+    assert numbers == sorted(set(numbers))
+    summary = yaml.safe_load((out / 'tune.json').read_text())
+    assert summary['interrupted'] is True and summary['trials_done'] == len(trials)
+    assert not (out / 'best.yaml').exists()       # the held-out roads were not run
+    # a kept trial is a finished one: its objective is the plain simulation's (one road)
+    first = trials[0]
+    ref = simulate(config_from_settings('bump', 'skyhook', 1.0, settings=[
+        f'c_sky={first["c_sky"]!r}', 'road.start=0.05']), engine='native')
+    assert first['objective'] == ref.metrics['rms_acc_s']
+    assert len(tree) > 1
     _, alive = psutil.wait_procs(tree, timeout=10)
     assert not alive, f'left behind: {alive}'

@@ -46,8 +46,8 @@ def test_tune_finds_the_constrained_optimum_region(client):
     good = [s[0] for s in feasible if s[1] <= threshold]
     step = sweep[1][0] / sweep[0][0]
     spec = parse_tune(TOY)
-    _, records = optimise(spec, client, 2, 'native')
-    assert len(records) == 16
+    _, records, interrupted = optimise(spec, client, 2, 'native')
+    assert len(records) == 16 and not interrupted
     best = best_record(records)
     assert best is not None and best['feasible']
     assert best['means']['rms_current'] <= CURRENT_LIMIT
