@@ -63,13 +63,15 @@ def _study(args: argparse.Namespace) -> int:
         raise ParameterError('--study', True, 'used without --offline, --suite, --floor, '
                                               '--replay and --soak')
     batches = _floats(args.study_batches, '--study-batches')
-    if args.study_runs < 1 or args.study_trials < 0 or \
-            any(b != int(b) for b in batches or ()):
-        raise ParameterError('--study-runs', args.study_runs,
-                             'runs >= 1, trials >= 0, whole batch sizes')
+    if any(b != int(b) for b in batches or ()):
+        raise ParameterError('--study-batches', args.study_batches, 'whole batch sizes')
+    for name, low in (('study_runs', 1), ('study_repeats', 1), ('study_trials', 0)):
+        if getattr(args, name) < low:
+            raise ParameterError(f'--{name.replace("_", "-")}', getattr(args, name),
+                                 f'>= {low}')
     from mre_control.studies import bench as study_bench
     argv = ['--runs', str(args.study_runs), '--trials', str(args.study_trials),
-            '--out', args.out or 'out/bench_study.json']
+            '--repeats', str(args.study_repeats), '--out', args.out or 'out/bench_study.json']
     if batches:
         argv += ['--batches', ','.join(str(int(b)) for b in batches)]
     return study_bench.main(argv, command=['mre', *sys.argv[1:]])
@@ -100,13 +102,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     bench.add_argument('--soak-interval', type=float, default=5.0, metavar='SECONDS',
                        help='soak: seconds between samples of memory, CPU and latency')
     bench.add_argument('--study', action='store_true',
-                       help='mre study on Dask: runs/s for 1 and 2 workers and several '
-                            'batch sizes, the 1 -> 2 scaling efficiency, the overhead per '
-                            'task, and the two ways of tuning on Dask; nothing else')
+                       help='mre study on Dask: runs/s in process and for 1 and 2 workers '
+                            'at several batch sizes (alternated, repeated), CPU per run by '
+                            'process, the 1 -> 2 scaling efficiency, the overhead per task, '
+                            'and the two ways of tuning on Dask; nothing else')
     bench.add_argument('--study-runs', type=int, default=512, metavar='N',
                        help='study: runs per measurement (default 512)')
     bench.add_argument('--study-batches', default=None, metavar='N,N,...',
                        help='study: batch sizes (runs per task; default 1,8,32,128)')
+    bench.add_argument('--study-repeats', type=int, default=3, metavar='N',
+                       help='study: alternated repeats of every figure (median; default 3)')
     bench.add_argument('--study-trials', type=int, default=24, metavar='N',
                        help='study: tuning trials per method (0: skip; default 24)')
     bench.add_argument('--quick', action='store_true',

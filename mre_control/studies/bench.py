@@ -1,25 +1,34 @@
-"""Study throughput on Dask: numbers, never pass/fail (docs/studies.md).
+"""Study throughput on Dask: numbers, never pass/fail (docs/studies.md, Throughput).
 
 ``mre bench --study`` (or ``python -m mre_control.studies.bench [--runs N] [--out FILE]``)
-measures, on a
-LocalCluster of 1 and of 2 workers, runs/s and closed-loop steps/s of a fixed set of
-runs for several batch sizes, the scaling efficiency from 1 to 2 workers, the round trip
-of an empty task (the overhead per task), and, for tuning, ask-and-tell batches against
+measures runs/s and closed-loop steps/s of a fixed set of runs for several batch sizes
+(runs per task) in this process without Dask (the same tasks, run one after the other:
+the reference a worker is compared with) and on the commands' LocalCluster of 1 and of
+2 workers; the three are alternated ``repeats`` times, since other jobs on the machine
+make single figures unreliable, and each figure is kept with the load average at its
+end. For each it also counts the CPU time per run of each process (the command's own:
+client, scheduler and nannies; the workers), which does not depend on the machine's
+load as much as the wall time does and shows what bounds the rate on few cores. It
+also measures the round trip of an empty task (the overhead per task), the scaling
+efficiency from 1 to 2 workers and, for tuning, ask-and-tell batches against
 optuna-integration's DaskStorage where that is installed.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
+import statistics
 import sys
 import time
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 from mre_control.studies.runner import execute, make_tasks
 from mre_control.studies.spec import parse_study
 
 BATCHES = (1, 8, 32, 128)
+IN_PROCESS = 'in_process'
 
 
 def _spec(runs: int):
@@ -31,22 +40,49 @@ def _noop(x: int) -> int:
     return x
 
 
+def load() -> float:
+    """The 1-minute load average (runnable processes; the machine has os.cpu_count())."""
+    return os.getloadavg()[0]
+
+
 def task_overhead(client: Any, n: int = 200) -> float:
-    """Mean wall time of one empty task submitted with ``n`` others [s]."""
+    """Mean wall time of one empty task mapped with ``n`` others [s]."""
     t0 = time.perf_counter()
-    client.gather([client.submit(_noop, i, pure=False) for i in range(n)])
+    client.gather(client.map(_noop, range(n), pure=False))
     return (time.perf_counter() - t0) / n
 
 
-def throughput(client: Any | None, runs: int, batch: int) -> dict[str, float]:
+def _cpu_s(pid: int) -> float:
+    import psutil
+    t = psutil.Process(pid).cpu_times()
+    return t.user + t.system
+
+
+def _cpu_clocks(client: Any | None) -> Callable[[], dict[str, float]]:
+    """``() -> {'command': s, 'workers': s}``: CPU time so far of this process (with a
+    LocalCluster: the client, the scheduler and the nannies) and of the workers."""
+    pids = [] if client is None else list(client.run(os.getpid).values())
+
+    def clocks() -> dict[str, float]:
+        return {'command': _cpu_s(os.getpid()), 'workers': sum(_cpu_s(p) for p in pids)}
+    return clocks
+
+
+def throughput(client: Any | None, runs: int, batch: int) -> dict[str, Any]:
     """runs/s and steps/s of ``runs`` 1 s ISO C runs (proposed, 1 kHz) in tasks of
-    ``batch``."""
+    ``batch``, the CPU time per run [ms] of the command and of the workers, and the load
+    average at the end."""
     spec = _spec(runs)
     tasks = make_tasks(spec.runs, batch, 'native')
+    clocks = _cpu_clocks(client)
+    before = clocks()
     outcome = execute(tasks, client)
+    after = clocks()
     steps = sum(r.config.duration * r.config.rate_hz for r in spec.runs)
     return {'batch': batch, 'tasks': len(tasks), 'wall_s': outcome.wall_s,
-            'runs_per_s': runs / outcome.wall_s, 'steps_per_s': steps / outcome.wall_s}
+            'runs_per_s': runs / outcome.wall_s, 'steps_per_s': steps / outcome.wall_s,
+            'cpu_ms_per_run': {k: 1e3 * (after[k] - before[k]) / runs for k in after},
+            'load': load()}
 
 
 def tune_methods(client: Any, workers: int, trials: int) -> dict[str, Any]:
@@ -62,7 +98,8 @@ def tune_methods(client: Any, workers: int, trials: int) -> dict[str, Any]:
     t0 = time.perf_counter()
     optimise(spec, client, workers, 'native')
     ask_tell = trials / (time.perf_counter() - t0)
-    out: dict[str, Any] = {'trials': trials, 'ask_and_tell_trials_per_s': ask_tell}
+    out: dict[str, Any] = {'trials': trials, 'ask_and_tell_trials_per_s': ask_tell,
+                           'load': load()}
     try:
         from optuna_integration import DaskStorage
     except ImportError:
@@ -85,43 +122,107 @@ def tune_methods(client: Any, workers: int, trials: int) -> dict[str, Any]:
     return out
 
 
-def run(runs: int, batches: Sequence[int], trials: int) -> dict[str, Any]:
-    """Every figure of the module doc, as a JSON-ready dict."""
-    from distributed import Client, LocalCluster
+def _on_cluster(workers: int, runs: int, batches: Sequence[int],
+                trials: int) -> dict[str, Any]:
+    """One pass over the batch sizes on a fresh LocalCluster of ``workers``."""
+    from distributed import Client
 
+    from mre_control.studies.cluster import local_cluster
+    with local_cluster(workers) as cluster, Client(cluster) as client:
+        throughput(client, min(runs, 32), 8)              # warm the workers up
+        out = {'task_overhead_s': task_overhead(client),
+               'batches': [throughput(client, runs, b) for b in batches]}
+        if trials:
+            out['tune'] = tune_methods(client, workers, trials)
+        return out
+
+
+def summary(samples: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The repeats of one configuration and batch: median, min and max runs/s, the
+    median CPU per run of each process, and every sample's rate with its load."""
+    rates = [s['runs_per_s'] for s in samples]
+    cpu = {k: statistics.median(s['cpu_ms_per_run'][k] for s in samples)
+           for k in samples[0]['cpu_ms_per_run']}
+    return {'batch': samples[0]['batch'], 'tasks': samples[0]['tasks'],
+            'runs_per_s': statistics.median(rates), 'runs_per_s_min': min(rates),
+            'runs_per_s_max': max(rates),
+            'steps_per_s': statistics.median(s['steps_per_s'] for s in samples),
+            'cpu_ms_per_run': cpu,
+            'samples': [{'runs_per_s': s['runs_per_s'], 'load': s['load']} for s in samples]}
+
+
+def run(runs: int, batches: Sequence[int], trials: int, repeats: int = 3) -> dict[str, Any]:
+    """Every figure of the module doc, as a JSON-ready dict."""
     from mre_control.bench.main import machine_info
     from mre_control.studies.output import versions
     result: dict[str, Any] = {'machine': machine_info(), 'versions': versions(),
                               'runs': runs, 'scenario': 'iso_C, 1 s at 1 kHz, proposed',
-                              'in_process': throughput(None, runs, runs), 'workers': {}}
-    for n in (1, 2):
-        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                          dashboard_address=None, silence_logs=40) as cluster, \
-                Client(cluster) as client:
-            throughput(client, min(runs, 32), 8)              # warm the workers up
-            result['workers'][n] = {
-                'task_overhead_s': task_overhead(client),
-                'batches': [throughput(client, runs, b) for b in batches]}
-            if n == 2 and trials:
-                result['tune'] = tune_methods(client, n, trials)
-    best = {n: max(b['runs_per_s'] for b in w['batches']) for n, w in result['workers'].items()}
+                              'repeats': repeats, 'load_at_start': load()}
+    samples: dict[Any, list[list[dict[str, Any]]]] = {IN_PROCESS: [], 1: [], 2: []}
+    overhead: dict[int, list[float]] = {1: [], 2: []}
+    throughput(None, min(runs, 32), 8)                    # import and warm up here too
+    for rep in range(repeats):
+        order = (IN_PROCESS, 1, 2) if rep % 2 == 0 else (2, 1, IN_PROCESS)
+        for where in order:
+            if where == IN_PROCESS:
+                samples[where].append([throughput(None, runs, b) for b in batches])
+                continue
+            last = rep == repeats - 1 and where == 2
+            one = _on_cluster(where, runs, batches, trials if last else 0)
+            samples[where].append(one['batches'])
+            overhead[where].append(one['task_overhead_s'])
+            if 'tune' in one:
+                result['tune'] = one['tune']
+    per = {where: [summary([rep[i] for rep in reps]) for i in range(len(batches))]
+           for where, reps in samples.items()}
+    result[IN_PROCESS] = {'batches': per[IN_PROCESS]}
+    result['workers'] = {n: {'task_overhead_s': statistics.median(overhead[n]),
+                             'batches': per[n]} for n in (1, 2)}
+    best = {n: max(b['runs_per_s'] for b in per[n]) for n in (IN_PROCESS, 1, 2)}
     result['scaling_efficiency_1_to_2'] = best[2] / (2 * best[1])
+    result['one_worker_of_in_process'] = best[1] / best[IN_PROCESS]
+    top = max(per[2], key=lambda b: b['runs_per_s'])
+    cpu = sum(top['cpu_ms_per_run'].values())
+    result['two_workers_cpu_bound'] = {
+        'batch': top['batch'], 'cpu_ms_per_run': cpu,
+        'runs_per_s': 1e3 * (os.cpu_count() or 1) / cpu if cpu > 0 else None}
+    result['load_at_end'] = load()
     return result
+
+
+def _rate(b: dict[str, Any]) -> str:
+    return f'{b["runs_per_s"]:4.0f} ({b["runs_per_s_min"]:.0f}-{b["runs_per_s_max"]:.0f})'
 
 
 def report(result: dict[str, Any]) -> str:
     """The figures as a text table."""
     m = result['machine']
-    lines = [f'{m["cpu"]}, {m["cores"]} cores, Python {m["python"]}, {m["date"]}',
-             f'{result["runs"]} runs of {result["scenario"]}; in process (no Dask): '
-             f'{result["in_process"]["runs_per_s"]:.0f} runs/s',
-             'workers  batch  tasks  runs/s   steps/s     task overhead']
-    for n, w in result['workers'].items():
-        for b in w['batches']:
-            lines.append(f'{n:7d}  {b["batch"]:5d}  {b["tasks"]:5d}  {b["runs_per_s"]:6.0f}  '
-                         f'{b["steps_per_s"]:9.3g}   {1e3 * w["task_overhead_s"]:.2f} ms')
-    lines.append(f'scaling efficiency 1 -> 2 workers (best batch): '
-                 f'{100 * result["scaling_efficiency_1_to_2"]:.0f} %')
+    lines = [f'{m["cpu"]}, {m["cores"]} cores, Python {m["python"]}, {m["date"]}, load '
+             f'average {result["load_at_start"]:.2f} at the start, '
+             f'{result["load_at_end"]:.2f} at the end',
+             f'{result["runs"]} runs of {result["scenario"]}; runs/s: median (min-max) of '
+             f'{result["repeats"]} alternated repeats; CPU ms per run: command '
+             '(client, scheduler, nannies) + workers',
+             'batch  in process       1 worker         2 workers        CPU here  CPU 1w      '
+             '  CPU 2w']
+    rows = zip(result[IN_PROCESS]['batches'], *(result['workers'][n]['batches']
+                                                for n in (1, 2)))
+    for here, one, two in rows:
+        cpu = ['{command:.2f}+{workers:.2f}'.format(**b['cpu_ms_per_run']) for b in (one, two)]
+        lines.append(f'{here["batch"]:5d}  {_rate(here):15s}  {_rate(one):15s}  '
+                     f'{_rate(two):15s}  {here["cpu_ms_per_run"]["command"]:8.2f}  '
+                     f'{cpu[0]:12s}  {cpu[1]}')
+    w = result['workers']
+    bound = result['two_workers_cpu_bound']
+    lines += [f'empty task round trip: {1e3 * w[1]["task_overhead_s"]:.2f} ms (1 worker), '
+              f'{1e3 * w[2]["task_overhead_s"]:.2f} ms (2 workers)',
+              f'1 worker / in process (best batch each): '
+              f'{100 * result["one_worker_of_in_process"]:.0f} %',
+              f'scaling efficiency 1 -> 2 workers (best batch each): '
+              f'{100 * result["scaling_efficiency_1_to_2"]:.0f} %',
+              f'2 workers, batch {bound["batch"]}: {bound["cpu_ms_per_run"]:.2f} ms CPU per '
+              f'run in all processes; {m["cores"]} cores allow at most '
+              f'{bound["runs_per_s"] or 0:.0f} runs/s']
     if 'tune' in result:
         t = result['tune']
         ds = t['dask_storage_trials_per_s']
@@ -137,10 +238,12 @@ def main(argv: Sequence[str] | None = None, command: Sequence[str] | None = None
                                 description=__doc__.split('\n\n')[0])
     p.add_argument('--runs', type=int, default=512, help='runs per measurement')
     p.add_argument('--batches', default=','.join(map(str, BATCHES)), help='batch sizes')
+    p.add_argument('--repeats', type=int, default=3, help='alternated repeats')
     p.add_argument('--trials', type=int, default=24, help='tuning trials (0: skip)')
     p.add_argument('--out', default='out/bench_study.json', help='JSON output')
     args = p.parse_args(argv)
-    result = run(args.runs, [int(b) for b in args.batches.split(',')], args.trials)
+    result = run(args.runs, [int(b) for b in args.batches.split(',')], args.trials,
+                 args.repeats)
     result['command'] = list(command or ['python', '-m', 'mre_control.studies.bench',
                                          *(sys.argv[1:] if argv is None else argv)])
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

@@ -47,7 +47,8 @@ def add_study_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="simulation engine (default: the spec's, else auto: native where "
                         'built)')
     p.add_argument('--batch-size', type=int, default=None, metavar='B',
-                   help='runs per Dask task (default: 32, fewer when that leaves a worker '
+                   help='runs per Dask task (default: the runs of 128000 closed-loop '
+                        'steps, e.g. 128 of 1 s at 1 kHz; fewer when that leaves a worker '
                         'fewer than 4 tasks)')
     p.set_defaults(func=run_study)
     return p
@@ -84,7 +85,9 @@ def run_study(args: argparse.Namespace) -> int:
         cluster = open_cluster(args)
         with cluster as (client, where):
             workers = worker_count(client) if client is not None else 1
-            batch = runner.batch_size(len(spec.runs), workers, args.batch_size)
+            steps = sum(r.config.duration * r.config.rate_hz for r in spec.runs)
+            batch = runner.batch_size(len(spec.runs), workers, args.batch_size,
+                                      steps / max(len(spec.runs), 1))
             tasks = runner.make_tasks(spec.runs, batch, engine)
             if not args.quiet:
                 print(f'study: {len(spec.runs)} runs in {len(tasks)} tasks of <= {batch} on '
@@ -100,8 +103,8 @@ def run_study(args: argparse.Namespace) -> int:
     figures = output.study_figures(rows, spec.grid, bool(spec.mc), spec.figures,
                                    out / 'figures')
     pareto = _pareto(rows, out, Path(args.spec).stem, len(spec.runs))
-    steps = sum(r.config.duration * r.config.rate_hz for r in spec.runs
-                if r.index in outcome.rows)
+    steps_done = sum(r.config.duration * r.config.rate_hz for r in spec.runs
+                     if r.index in outcome.rows)
     doc = {
         'command': ['mre', *sys.argv[1:]] if sys.argv[1:2] == ['study'] else None,
         'spec_file': str(args.spec), 'spec': spec.resolved(), 'versions': output.versions(),
@@ -110,7 +113,7 @@ def run_study(args: argparse.Namespace) -> int:
         'runs_done': len(rows), 'runs_failed': failed, 'interrupted': outcome.interrupted,
         'wall_time_s': outcome.wall_s, 'total_time_s': time.perf_counter() - start,
         'runs_per_s': len(rows) / outcome.wall_s if outcome.wall_s > 0 else None,
-        'steps_per_s': steps / outcome.wall_s if outcome.wall_s > 0 else None,
+        'steps_per_s': steps_done / outcome.wall_s if outcome.wall_s > 0 else None,
         'units': output.column_units(list(rows[0]) if rows else []),
         'figures': figures, 'pareto': pareto,
     }

@@ -9,18 +9,22 @@ from typing import Any, Iterator
 CONNECT_TIMEOUT_S = 3.0
 """How long to try to reach a ``--scheduler`` before refusing it [s]."""
 
-WORKER_CONFIG = {
+CLUSTER_CONFIG = {
     'distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_': None,
     'distributed.worker.profile.enabled': False,
+    'distributed.admin.tick.interval': '1s',
 }
-"""Dask settings of the LocalCluster's workers (docs/studies.md, Throughput).
+"""Dask settings of the LocalCluster (docs/studies.md, Throughput): only what costs the
+runs time and buys nothing here.
 
 Dask's nanny starts a worker with ``MALLOC_TRIM_THRESHOLD_=65536``; setting it turns off
 glibc's sliding mmap threshold, so every array over 128 KiB (a run's columns, the metric
-temporaries) is mapped and unmapped anew: about 145 page faults and 0.6 ms of system
-time per 1 s run, a quarter of the run. None leaves glibc's defaults. The statistical
-profiler samples the worker's stacks every 10 ms for a dashboard the command does not
-start (2 % of a core per idle worker)."""
+temporaries) is mapped and unmapped anew: over 100 page faults per 1 s run. None leaves
+glibc's defaults. The statistical profiler samples a worker's stacks every 10 ms for a
+dashboard the commands do not start (2 % of a core per idle worker). Every server checks
+every 20 ms that its event loop is not blocked, to log a warning the commands silence;
+once a second halves the idle cost of the cluster (from 12 % to 5 % of a core with 2
+workers)."""
 
 
 class ClusterError(RuntimeError):
@@ -29,11 +33,11 @@ class ClusterError(RuntimeError):
 
 def local_cluster(workers: int) -> Any:
     """A started ``LocalCluster`` of ``workers`` single-thread worker processes with
-    :data:`WORKER_CONFIG`, no dashboard, quiet logs."""
+    :data:`CLUSTER_CONFIG`, no dashboard, quiet logs."""
     import dask
     from distributed import LocalCluster
-    # the nanny reads its worker's environment when it is made, inside the constructor
-    with dask.config.set(WORKER_CONFIG):
+    # the scheduler and the nannies read these when they are made, inside the constructor
+    with dask.config.set(CLUSTER_CONFIG):
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                             dashboard_address=None, silence_logs=40)
 

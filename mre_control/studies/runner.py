@@ -20,11 +20,12 @@ from mre_control.studies import engine as E
 from mre_control.studies.metrics import STATE, UNITS, extra_metrics
 from mre_control.studies.spec import Run, RunConfig
 
-DEFAULT_BATCH = 32
-"""Runs per task: on the 2-core VM an empty Dask task cost about 9 ms and a 1 s run at
-1 kHz (native engine) about 5 ms (docs/studies.md, ``python -m
-mre_control.studies.bench``), so 32 runs keep the overhead near 5 % even for short runs;
-:func:`batch_size` lowers it so every worker gets several tasks."""
+TASK_STEPS = 128_000
+"""Closed-loop steps a task holds by default (128 runs of 1 s at 1 kHz, 13 of 10 s).
+Besides its runs a task costs about 6 ms of CPU in the client, the scheduler and the
+worker, and a run about 2.4 ms per 1000 steps (docs/studies.md, Throughput), so a task
+this long keeps that near 2 %; :func:`batch_size` lowers it so every worker gets
+several tasks."""
 TASKS_PER_WORKER = 4
 """At least this many tasks per worker where the runs allow (load balance at the end)."""
 SUB_BATCH = 16
@@ -39,13 +40,15 @@ class Task:
     engine: str
 
 
-def batch_size(runs: int, workers: int, batch: int | None) -> int:
-    """The batch size used: ``batch`` if given, else :data:`DEFAULT_BATCH` lowered to
-    give each worker :data:`TASKS_PER_WORKER` tasks."""
+def batch_size(runs: int, workers: int, batch: int | None,
+               steps_per_run: float = 1000.0) -> int:
+    """The batch size used: ``batch`` if given, else the runs of :data:`TASK_STEPS`
+    steps (``steps_per_run``: their mean), lowered to give each worker
+    :data:`TASKS_PER_WORKER` tasks."""
     if batch is not None:
         return batch
     per = math.ceil(runs / max(workers * TASKS_PER_WORKER, 1))
-    return max(1, min(DEFAULT_BATCH, per))
+    return max(1, min(round(TASK_STEPS / max(steps_per_run, 1.0)), per))
 
 
 def make_tasks(runs: Sequence[Run], batch: int, engine: str) -> list[Task]:

@@ -68,7 +68,9 @@ CASES = [
     (['bench', '--repeats', '0'], 'bench', '--repeats'),
     (['bench', '--study', '--suite'], 'bench', '--study'),
     (['bench', '--study', '--study-runs', '0'], 'bench', '--study-runs'),
-    (['bench', '--study', '--study-batches', '2.5'], 'bench', '--study-runs'),
+    (['bench', '--study', '--study-batches', '2.5'], 'bench', '--study-batches'),
+    (['bench', '--study', '--study-repeats', '0'], 'bench', '--study-repeats'),
+    (['bench', '--study', '--study-trials', '-1'], 'bench', '--study-trials'),
     (['bench', '--study', '--study-batches', 'x'], 'bench', '--study-batches'),
     ([], '', 'required'),
 ]

@@ -74,3 +74,18 @@ def test_diverging_run_is_a_failed_row_and_the_others_finish():
     assert [r['status'] for r in rows] == ['ok', 'failed']
     assert 'non-finite' in rows[1]['error'] and math.isnan(rows[1]['rms_acc_s'])
     assert math.isfinite(rows[0]['rms_acc_s'])
+
+
+def test_default_batch_holds_a_task_of_steps_and_feeds_every_worker():
+    from mre_control.studies.runner import TASK_STEPS, TASKS_PER_WORKER, batch_size
+    assert batch_size(10_000, 2, 7) == 7                  # --batch-size wins
+    for runs in (1, 5, 64, 1000, 100_000):
+        for workers in (1, 2, 16):
+            for steps in (300.0, 1000.0, 10_000.0, 2e6):
+                b = batch_size(runs, workers, None, steps)
+                assert b >= 1
+                assert b == 1 or (b - 0.5) * steps <= TASK_STEPS   # about TASK_STEPS at most
+                # a batch no larger than an even share of workers x TASKS_PER_WORKER
+                assert b <= math.ceil(runs / (workers * TASKS_PER_WORKER))
+    # long studies of 1 s runs at 1 kHz get the full task
+    assert batch_size(100_000, 2, None, 1000.0) * 1000 == TASK_STEPS
