@@ -7,11 +7,12 @@ the same to the bit for any batch size and number of workers (test/studies).
 """
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 import itertools
 import math
 import time
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -19,11 +20,12 @@ from mre_control.studies import engine as E
 from mre_control.studies.metrics import STATE, UNITS, extra_metrics
 from mre_control.studies.spec import Run, RunConfig
 
-DEFAULT_BATCH = 32
-"""Runs per task: on the 2-core VM an empty Dask task cost about 9 ms and a 1 s run at
-1 kHz (native engine) about 5 ms (docs/studies.md, ``python -m
-mre_control.studies.bench``), so 32 runs keep the overhead near 5 % even for short runs;
-:func:`batch_size` lowers it so every worker gets several tasks."""
+TASK_STEPS = 128_000
+"""Closed-loop steps a task holds by default (128 runs of 1 s at 1 kHz, 13 of 10 s).
+Besides its runs a task costs about 6 ms of CPU in the client, the scheduler and the
+worker, and a run about 2.4 ms per 1000 steps (docs/studies.md, Throughput), so a task
+this long keeps that near 2 %; :func:`batch_size` lowers it so every worker gets
+several tasks."""
 TASKS_PER_WORKER = 4
 """At least this many tasks per worker where the runs allow (load balance at the end)."""
 SUB_BATCH = 16
@@ -38,13 +40,15 @@ class Task:
     engine: str
 
 
-def batch_size(runs: int, workers: int, batch: int | None) -> int:
-    """The batch size used: ``batch`` if given, else :data:`DEFAULT_BATCH` lowered to
-    give each worker :data:`TASKS_PER_WORKER` tasks."""
+def batch_size(runs: int, workers: int, batch: int | None,
+               steps_per_run: float = 1000.0) -> int:
+    """The batch size used: ``batch`` if given, else the runs of :data:`TASK_STEPS`
+    steps (``steps_per_run``: their mean), lowered to give each worker
+    :data:`TASKS_PER_WORKER` tasks."""
     if batch is not None:
         return batch
     per = math.ceil(runs / max(workers * TASKS_PER_WORKER, 1))
-    return max(1, min(DEFAULT_BATCH, per))
+    return max(1, min(round(TASK_STEPS / max(steps_per_run, 1.0)), per))
 
 
 def make_tasks(runs: Sequence[Run], batch: int, engine: str) -> list[Task]:
@@ -117,6 +121,34 @@ class Outcome:
     wall_s: float
 
 
+def completed(tasks: Sequence[Task], client: Any | None
+              ) -> Iterator[tuple[int, list[dict[str, Any]]]]:
+    """``(position in tasks, rows)`` of each task as it finishes: here in order, or on a
+    Dask ``client`` in the order they finish (a task whose worker was lost gives failed
+    rows). Stopping the iteration (Ctrl-C included) cancels the unfinished tasks."""
+    if client is None:
+        for i, task in enumerate(tasks):
+            yield i, run_task(task)
+        return
+    from distributed import as_completed
+    # one map: the scheduler takes the tasks in one message, not one message per task
+    futures = client.map(run_task, list(tasks), pure=False)
+    position = {f.key: i for i, f in enumerate(futures)}
+    try:
+        for fut in as_completed(futures):
+            i = position[fut.key]
+            try:
+                result = fut.result()
+            except Exception as exc:  # noqa: BLE001 -- a lost worker fails its task
+                result = [failed_row(j, f'task failed: {type(exc).__name__}: {exc}')
+                          for j, _ in tasks[i].runs]
+            yield i, result
+    finally:
+        unfinished = [f for f in futures if not f.done()]
+        if unfinished:
+            client.cancel(unfinished)
+
+
 def execute(tasks: Sequence[Task], client: Any | None,
             progress: Callable[[int, int], None] | None = None,
             total: int | None = None) -> Outcome:
@@ -126,34 +158,15 @@ def execute(tasks: Sequence[Task], client: Any | None,
     rows: dict[int, dict[str, Any]] = {}
     start = time.perf_counter()
     interrupted = False
-
-    def take(task: Task, result: list[dict[str, Any]]) -> None:
-        for row in result:
-            rows[row['index']] = row
-        if progress is not None:
-            progress(len(rows), total)
-
-    futures: list = []
     try:
-        if client is None:
-            for task in tasks:
-                take(task, run_task(task))
-        else:
-            from distributed import as_completed
-            futures = [client.submit(run_task, t, pure=False) for t in tasks]
-            owner = {f.key: t for f, t in zip(futures, tasks)}
-            for fut in as_completed(futures):
-                task = owner[fut.key]
-                try:
-                    result = fut.result()
-                except Exception as exc:  # noqa: BLE001 -- a lost worker fails its task
-                    result = [failed_row(i, f'task failed: {type(exc).__name__}: {exc}')
-                              for i, _ in task.runs]
-                take(task, result)
+        with contextlib.closing(completed(tasks, client)) as results:
+            for _, result in results:
+                for row in result:
+                    rows[row['index']] = row
+                if progress is not None:
+                    progress(len(rows), total)
     except KeyboardInterrupt:
         interrupted = True
-        if futures:
-            client.cancel(futures)
     return Outcome(rows, interrupted, time.perf_counter() - start)
 
 
