@@ -137,3 +137,71 @@ def project(theta: tuple, p: Covariance, bounds: tuple, xp=SCALAR):
         lo, hi = bounds[index]
         theta = project_coordinate(theta, p, index, lo, hi, xp)
     return theta
+
+
+def composite_update(theta: tuple, p: Covariance, psi: tuple, y, psi_now: tuple, s_mod,
+                     forget: float, p_max: float, dead_zone: float, gain: float,
+                     bounds: tuple, xp=SCALAR):
+    """One sample of the composite law: :func:`rls_step` on ``(psi, y)``, then
+    :func:`tracking_step` on ``(psi_now, s_mod)`` with the updated covariance, then
+    :func:`project` onto ``bounds`` in its metric.
+
+    Returns the new normalised estimates and covariance. On Python floats
+    :func:`composite_update_scalar` gives the same bits faster.
+    """
+    theta_rls, p_rls, _ = rls_step(theta, p, psi, y, forget, p_max, dead_zone, xp)
+    theta_new = tracking_step(theta_rls, p_rls, psi_now, s_mod, gain)
+    return project(theta_new, p_rls, bounds, xp), p_rls
+
+
+def composite_update_scalar(theta: tuple, p: tuple, psi: tuple, y: float, psi_now: tuple,
+                            s_mod: float, forget: float, p_max: float, dead_zone: float,
+                            gain: float, bounds: tuple) -> tuple[tuple, tuple]:
+    """:func:`composite_update` on Python floats, written out: the same operations on the
+    same operands in the same order (so the same bits, as native/loop.c), without the
+    calls, ``where``s and intermediate tuples, which made the update 17 of the 32 µs of
+    a composite control step in the controller node. ``p`` is any 6-sequence in
+    :class:`Covariance` order; the covariance returned is a plain tuple in that order.
+    """
+    t1, t2, t3 = theta
+    p11, p12, p13, p22, p23, p33 = p
+    a1, a2, a3 = psi
+    # rls_step
+    e = y + (a1 * t1 + a2 * t2 + a3 * t3)
+    lam = forget if p11 + p22 + p33 < p_max else 1.0
+    active = abs(e) > dead_zone
+    if not active:
+        lam = 1.0
+    g1 = p11 * a1 + p12 * a2 + p13 * a3
+    g2 = p12 * a1 + p22 * a2 + p23 * a3
+    g3 = p13 * a1 + p23 * a2 + p33 * a3
+    inv = 1.0 / (lam + (a1 * g1 + a2 * g2 + a3 * g3))   # evaluated either way, as a where
+    if not active:
+        inv = 0.0
+    k1, k2, k3 = g1 * inv, g2 * inv, g3 * inv
+    t1, t2, t3 = t1 - k1 * e, t2 - k2 * e, t3 - k3 * e
+    inv_lam = 1.0 / lam
+    p11, p12, p13, p22, p23, p33 = (
+        (p11 - k1 * g1) * inv_lam, (p12 - k1 * g2) * inv_lam, (p13 - k1 * g3) * inv_lam,
+        (p22 - k2 * g2) * inv_lam, (p23 - k2 * g3) * inv_lam, (p33 - k3 * g3) * inv_lam)
+    # tracking_step
+    a1, a2, a3 = psi_now
+    c = gain * s_mod
+    t1, t2, t3 = (t1 - c * (p11 * a1 + p12 * a2 + p13 * a3),
+                  t2 - c * (p12 * a1 + p22 * a2 + p23 * a3),
+                  t3 - c * (p13 * a1 + p23 * a2 + p33 * a3))
+    # project: b2, b3, then b1; max(a, b) and min(a, b) written as the builtins decide
+    (lo1, hi1), (lo2, hi2), (lo3, hi3) = bounds
+    target = lo2 if lo2 > t2 else t2
+    target = hi2 if hi2 < target else target
+    step = (target - t2) / (TINY if TINY > p22 else p22)
+    t1, t2, t3 = t1 + p12 * step, target, t3 + p23 * step
+    target = lo3 if lo3 > t3 else t3
+    target = hi3 if hi3 < target else target
+    step = (target - t3) / (TINY if TINY > p33 else p33)
+    t1, t2, t3 = t1 + p13 * step, t2 + p23 * step, target
+    target = lo1 if lo1 > t1 else t1
+    target = hi1 if hi1 < target else target
+    step = (target - t1) / (TINY if TINY > p11 else p11)
+    t1, t2, t3 = target, t2 + p12 * step, t3 + p13 * step
+    return (t1, t2, t3), (p11, p12, p13, p22, p23, p33)

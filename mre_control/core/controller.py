@@ -29,7 +29,12 @@ import numpy as np
 
 from .absorber import active_force
 from .backend import SCALAR, safe_denominator
-from .composite import Covariance, initial_covariance, project, rls_step, tracking_step
+from .composite import (
+    Covariance,
+    composite_update,
+    composite_update_scalar,
+    initial_covariance,
+)
 from .errors import ParameterError, require, require_finite
 from .inverse import feasible_force_range
 from .params import PlantParams
@@ -291,23 +296,26 @@ def _composite_estimates(meas, phi_hat, st: ControllerState, cp: ControllerParam
     x = xs - xu
     v = vs - vu
     n1, n2, n3 = nominal_b
-    theta = (st.b1 / n1, st.b2 / n2, st.b3 / n3)
-    cov = Covariance(st.p11, st.p12, st.p13, st.p22, st.p23, st.p33)
+    b_old = (st.b1, st.b2, st.b3)
+    cov = (st.p11, st.p12, st.p13, st.p22, st.p23, st.p33)
+    theta = (b_old[0] / n1, b_old[1] / n2, b_old[2] / n3)
     y = (vs - st.vs_last) / dt
     psi = (n1 * (st.u_last + 0.5 * (phi_hat + st.phi_last)), n2 * (0.5 * (x + st.x_last)),
            n3 * (0.5 * (v + st.v_last)))
-    forget = forgetting_factor(dt, cp.forget_time)
-    theta_rls, cov_rls, _ = rls_step(theta, cov, psi, y, forget, cp.p_max, cp.dead_zone, xp)
     s_mod = vs + cp.lam * xs - st.chi
     psi_now = (n1 * (st.u_last + phi_hat), n2 * x, n3 * v)
-    theta_new = tracking_step(theta_rls, cov_rls, psi_now, s_mod, dt * cp.c_track)
     bounds = ((cp.b1_min / n1, cp.b1_max / n1), (0.0, cp.bound_ratio), (0.0, cp.bound_ratio))
-    theta_new = project(theta_new, cov_rls, bounds, xp)
+    rest = (psi, y, psi_now, s_mod, forgetting_factor(dt, cp.forget_time), cp.p_max,
+            cp.dead_zone, dt * cp.c_track, bounds)
+    if xp is SCALAR:   # the node's path: one run on Python floats
+        if not st.primed > 0.0:
+            return b_old, cov
+        (t1, t2, t3), cov_new = composite_update_scalar(theta, cov, *rest)
+        return (t1 * n1, t2 * n2, t3 * n3), cov_new
+    theta_new, cov_new = composite_update(theta, Covariance(*cov), *rest, xp=xp)
     primed = st.primed > 0.0
-    b = tuple(xp.where(primed, t * n, old) for t, n, old in
-              zip(theta_new, (n1, n2, n3), (st.b1, st.b2, st.b3)))
-    cov_out = Covariance(*(xp.where(primed, new, old) for new, old in zip(cov_rls, cov)))
-    return b, cov_out
+    b = tuple(xp.where(primed, t * n, old) for t, n, old in zip(theta_new, nominal_b, b_old))
+    return b, tuple(xp.where(primed, new, old) for new, old in zip(cov_new, cov))
 
 
 def _aux_rate_split(xi, s, excess, cp: ControllerParams, dt: float, xp):
@@ -417,9 +425,8 @@ def control_step(meas, phi_hat, st: ControllerState, cp: ControllerParams,
         # chi' = -k chi + b1^ ((u_a - Phi^) - u): what the applied force's departure from
         # the adaptive law's did to S, removed from the error the estimates adapt on.
         chi = st.chi + dt * (-cp.k_sliding * st.chi + b1 * ((u_a - phi_hat) - force))
-        new = ControllerState(b1, b2, b3, w_new, eps_new, xi_new, cov.p11, cov.p12, cov.p13,
-                              cov.p22, cov.p23, cov.p33, chi, vs, x, v, phi_hat, force,
-                              1.0 + 0.0 * s)
+        new = ControllerState(b1, b2, b3, w_new, eps_new, xi_new, *cov, chi, vs, x, v,
+                              phi_hat, force, 1.0 + 0.0 * s)
     else:
         # Update laws (31a)-(31e). sign = -1 is what (32) demands under (13); +1 is printed.
         sign = -1.0 if cp.update_signs == 'derived' else 1.0

@@ -5,12 +5,17 @@ metric of P^-1 for the projection, and the true b of the plant for convergence.
 """
 from __future__ import annotations
 
+import math
+import struct
+
 import numpy as np
 import pytest
 
 from mre_control.core.backend import ARRAY, SCALAR
 from mre_control.core.composite import (
     Covariance,
+    composite_update,
+    composite_update_scalar,
     initial_covariance,
     project,
     project_coordinate,
@@ -121,6 +126,45 @@ def test_projection_never_moves_away_from_a_point_inside_the_bounds():
         after = (out - star) @ inv @ (out - star)
         assert after <= before * (1.0 + 1e-12)
         assert bounds[0][0] <= out[0] <= bounds[0][1]     # b1's bound is exact
+
+
+def _bits(values) -> list[bytes]:
+    return [struct.pack('<d', v) for v in values]
+
+
+def _update_cases(rng):
+    """Inputs that reach every branch: the dead zone on and off, the trace bound
+    below and above trace P, estimates outside either bound of each coordinate, a
+    diagonal of P below TINY, signed zeros, and non-finite measurements."""
+    bounds = ((0.0049, 9.8), (0.0, 10.0), (0.0, 10.0))
+    for case in range(400):
+        m = _random_spd(rng) * 10.0 ** rng.uniform(-3, 2)
+        if case % 7 == 0:
+            m[1, 1] = m[2, 2] = 1e-13
+        theta, psi, psi_now = (tuple(float(v) for v in rng.normal(size=3) * scale)
+                               for scale in (8.0, 3.0, 3.0))
+        y = float(rng.normal() * 5.0)
+        if case % 11 == 0:
+            theta = (-0.0, 0.0, -0.0)
+        if case % 13 == 0:
+            y = (math.nan, math.inf, -math.inf)[case % 3]
+        p = Covariance(*(float(v) for v in _covariance(m)))   # Python floats, as the node's
+        p_max = float(np.trace(m)) * (0.5 if case % 2 else 2.0)
+        e = y + sum(a * t for a, t in zip(psi, theta))
+        dead_zone = abs(e) * 1.5 if case % 5 == 0 else 0.0
+        yield (theta, p, psi, y, psi_now, float(rng.normal()), 0.9995, p_max,
+               0.0 if math.isnan(dead_zone) else dead_zone, 1.0, bounds)
+
+
+def test_the_scalar_update_is_the_kernels_to_the_bit():
+    """The node's written-out update (composite_update_scalar) and the kernels it
+    stands for (rls_step, tracking_step, project on SCALAR) give the same bits."""
+    rng = np.random.default_rng(17)
+    for args in _update_cases(rng):
+        theta, p = composite_update(*args, xp=SCALAR)
+        theta_s, p_s = composite_update_scalar(*args)
+        assert _bits(theta_s) == _bits(theta), args
+        assert _bits(p_s) == _bits(p), args
 
 
 def test_trust_distance_is_unit_free_and_two_sided():
