@@ -474,9 +474,11 @@ class SwitchingController:
 
     def healthy(self, state: ControllerState) -> bool:
         """Memory finite and every estimate strictly inside +-estimate_limit."""
-        lim = self.params.estimate_limit
         values = (*state[:3], *state[4:], *state.w)
-        return all(math.isfinite(v) and abs(v) < lim for v in values)
+        # builtins mapped in C, not a generator: a quarter fewer instructions every
+        # sample in the node; with every value finite, max |v| < lim is each |v| < lim
+        return all(map(math.isfinite, values)) and max(map(abs, values)) < (
+            self.params.estimate_limit)
 
     def _fallback(self, meas: tuple) -> ControlOutput:
         passive = replace(self.params, strategy='passive')

@@ -34,12 +34,13 @@ def trust_distance(b1_hat, b2_hat, b3_hat, nominal_b: tuple, xp=SCALAR):
     to infinity, whatever the parameter's unit. ``b1^ <= 0`` counts as 0 (the sign of
     ``b1 = 1/ms`` is known). The distance is the smallest over the three.
     """
-    out = None
-    for value, ref in zip((b1_hat, b2_hat, b3_hat), nominal_b):
-        r = abs(value) / ref
-        d = xp.minimum(r, 1.0 / xp.maximum(r, TINY))
-        out = d if out is None else xp.minimum(out, d)
-    return xp.where(b1_hat > 0.0, out, 0.0)
+    n1, n2, n3 = nominal_b
+    r1, r2, r3 = abs(b1_hat) / n1, abs(b2_hat) / n2, abs(b3_hat) / n3
+    # written out, not a loop over zip: it runs every sample in the controller node
+    d = xp.minimum(xp.minimum(xp.minimum(r1, 1.0 / xp.maximum(r1, TINY)),
+                              xp.minimum(r2, 1.0 / xp.maximum(r2, TINY))),
+                   xp.minimum(r3, 1.0 / xp.maximum(r3, TINY)))
+    return xp.where(b1_hat > 0.0, d, 0.0)
 
 
 def normalized_switching_weight(b1_hat, b2_hat, b3_hat, nominal_b: tuple, width: float,
