@@ -46,10 +46,9 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 import functools
 import math
+from types import ModuleType
 
 import numpy as np
-from scipy import fft as sp_fft
-from scipy import signal
 
 from .errors import ParameterError, require, require_finite
 from .series import per_run, series, time_step
@@ -143,6 +142,7 @@ def weighting_sos(dt: float, weighting: Weighting = WK) -> np.ndarray:
                           if not f.name.startswith('f')},
                        **{f.name: math.tan(math.pi * getattr(weighting, f.name) * dt)
                           / (math.pi * dt) for f in fields(weighting) if f.name.startswith('f')})
+    from scipy import signal  # imported where used: see _scipy_fft
     rows = []
     for b, a in warped.sections():
         bz, az = signal.bilinear(b, a, fs=1.0 / dt)
@@ -152,11 +152,19 @@ def weighting_sos(dt: float, weighting: Weighting = WK) -> np.ndarray:
     return sos
 
 
+def _scipy_fft() -> ModuleType:
+    """scipy.fft, imported on first use: importing scipy takes about a second, and the
+    plant node and every ``mre`` command import this module (through mre_sim.simulation)
+    without weighting anything."""
+    from scipy import fft
+    return fft
+
+
 @functools.lru_cache(maxsize=16)
 def _bin_response(length: int, dt: float, weighting: Weighting) -> np.ndarray:
     """The weighting at the bins of a real FFT of ``length`` samples every ``dt`` [s]
     (kept: a batch study asks for the same bins for every run of a configuration)."""
-    h = weighting_response(sp_fft.rfftfreq(length, dt), weighting)
+    h = weighting_response(_scipy_fft().rfftfreq(length, dt), weighting)
     h.setflags(write=False)
     return h
 
@@ -168,9 +176,11 @@ def weight(acc: np.ndarray, dt: float, weighting: Weighting = WK,
     a = series('acc', acc)
     dt = time_step(dt)
     if method == 'bilinear':
+        from scipy import signal
         return signal.sosfilt(weighting_sos(dt, weighting), a, axis=0)
     if method != 'fft':
         raise ParameterError('method', method, f'one of {WEIGHTING_METHODS}')
+    sp_fft = _scipy_fft()
     n = a.shape[0]
     length = sp_fft.next_fast_len(n + math.ceil(weighting.settle_time() / dt), real=True)
     h = _bin_response(length, dt, weighting)
