@@ -3,7 +3,9 @@ their closed forms say, the checks pass and fail as they should, the output bag 
 run that replays again, bad input is one line with exit 2, the input is never written."""
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import io
 import json
 from pathlib import Path
 import shutil
@@ -16,6 +18,7 @@ import pytest
 from mre_control.bag import suite
 from mre_control.bag.reader import bag_columns, read_bag
 from mre_control.bag.writer import BagWriter
+from mre_control.cli import main
 from mre_control.core.metrics import METRIC_UNITS
 from mre_sim.golden import write_run_bag
 
@@ -24,8 +27,30 @@ BAG = ROOT / 'bags' / 'bump_proposed'
 
 
 def mre(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, '-m', 'mre_control.cli', 'replay', *args],
-                          capture_output=True, text=True, timeout=300, cwd=ROOT)
+    """``mre replay ARGS`` in this process (its exit code, stdout and stderr): the
+    replay's own work, without a Python start-up and the imports for every call. The
+    command as a process is run by :func:`mre_processes`."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            rc = main(['replay', *args])
+        except SystemExit as exc:                  # argparse's own errors exit
+            rc = exc.code
+    return subprocess.CompletedProcess(['mre', 'replay', *args], rc, out.getvalue(),
+                                       err.getvalue())
+
+
+def mre_processes(*argvs: list[str]) -> list[subprocess.CompletedProcess]:
+    """``python -m mre_control.cli replay ARGV`` as a process for each ARGV, all started
+    at once (each spends most of its time starting Python and importing)."""
+    procs = [subprocess.Popen([sys.executable, '-m', 'mre_control.cli', 'replay', *argv],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              cwd=ROOT) for argv in argvs]
+    done = []
+    for proc in procs:
+        out, err = proc.communicate(timeout=300)
+        done.append(subprocess.CompletedProcess(proc.args, proc.returncode, out, err))
+    return done
 
 
 def tree_hash(path: Path) -> str:
@@ -89,12 +114,18 @@ def test_open_loop_passive_commands_the_passive_current(mre_replay):
 
 
 def test_check_passes_unchanged_and_names_the_first_difference(tmp_path):
-    ok = mre(str(BAG), '--check', '--mode', 'open')
+    # as a process: the exit codes of the command itself (0, 1 and 2)
+    ok, bad, missing = mre_processes([str(BAG), '--check', '--mode', 'open'],
+                                     [str(BAG), '--check', '--mode', 'open', '--set',
+                                      'k_sliding=20'],
+                                     [str(tmp_path / 'nothing'), '--check'])
     assert ok.returncode == 0, ok.stdout + ok.stderr
-    bad = mre(str(BAG), '--check', '--mode', 'open', '--set', 'k_sliding=20')
     assert bad.returncode == 1, bad.stdout + bad.stderr
     line, = bad.stdout.strip().splitlines()
     assert 'differs' in line and 'sample #' in line and ' s:' in line
+    assert missing.returncode == 2, missing.stdout + missing.stderr
+    said, = missing.stderr.strip().splitlines()
+    assert said.startswith('mre replay: error: ') and 'no such bag' in said, said
     # a difference below the tolerance passes; the state topic is not even compared
     loose = mre(str(BAG), '--check', '--mode', 'open', '--set', 'k_sliding=20',
                 '--rtol', '10', '--atol', '1e6')
