@@ -1,23 +1,36 @@
-"""Fixtures of the study tests: one 2-worker LocalCluster shared by the module that
-asks for it, and a bit-exact row comparison."""
+"""Fixtures of the study tests: one 2-worker LocalCluster shared by the tests of this
+directory that ask for it, and a bit-exact row comparison."""
 from __future__ import annotations
 
+from pathlib import Path
 import struct
-from typing import Any, Iterator, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import pytest
 
+HERE = Path(__file__).resolve().parent
+_CLUSTER: dict[str, Any] = {}
+"""The shared LocalCluster and its Client, from the first test that asks for them to the
+last test of this directory."""
 
-@pytest.fixture(scope='module')
-def client() -> Iterator[Any]:
-    """A Dask client of LocalCluster(n_workers=2, threads_per_worker=1, processes=True)."""
-    from distributed import Client, LocalCluster
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=40)
-    c = Client(cluster)
-    yield c
-    c.close()
-    cluster.close()
+
+@pytest.fixture
+def client() -> Any:
+    """A Dask client of LocalCluster(n_workers=2, threads_per_worker=1, processes=True):
+    one for every test here (starting the workers costs seconds), closed after the last
+    test of this directory, so that no idle worker outlives the study tests."""
+    if not _CLUSTER:
+        from distributed import Client, LocalCluster
+        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=40)
+        _CLUSTER.update(cluster=cluster, client=Client(cluster))
+    return _CLUSTER['client']
+
+
+def pytest_runtest_teardown(item: pytest.Item, nextitem: pytest.Item | None) -> None:
+    if _CLUSTER and (nextitem is None or not nextitem.path.is_relative_to(HERE)):
+        _CLUSTER.pop('client').close()
+        _CLUSTER.pop('cluster').close()
 
 
 def _bits(value: Any) -> Any:
