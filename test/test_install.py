@@ -69,23 +69,29 @@ def closure(requirements: list[Requirement], extras: set[str]) -> set[str]:
 def link_distributions(names: set[str], site: Path) -> None:
     """Symlink the installed files of the distributions ``names`` into the fresh venv
     whose site-packages is ``site``: each top-level entry of site-packages, and the
-    files under :data:`OUTSIDE_SITE`."""
-    here = Path(sysconfig.get_paths()['purelib'])
+    files under :data:`OUTSIDE_SITE`. (Plain string paths, each entry once: the ROS
+    wheels list some 20 000 files, and a Path.resolve() for each took seconds.)"""
+    here = os.path.realpath(sysconfig.get_paths()['purelib'])
+    into = os.path.realpath(site)
+    tops: set[str] = set()
+    outside: set[str] = set()
     for name in sorted(names):
-        dist = metadata.distribution(name)
-        for f in dist.files or []:
+        for f in metadata.distribution(name).files or []:
             rel = str(f)
-            if rel.startswith('..'):
-                if not rel.startswith(OUTSIDE_SITE) or rel.count('/') < 2:
-                    continue
-                target = (site / rel).resolve()
-                source = (here / rel).resolve()
-            else:
-                top = rel.split('/')[0]
-                target, source = site / top, here / top
-            if source.exists() and not (target.exists() or target.is_symlink()):
-                target.parent.mkdir(parents=True, exist_ok=True)
-                target.symlink_to(source)
+            if not rel.startswith('..'):
+                tops.add(rel.split('/')[0])
+            elif rel.startswith(OUTSIDE_SITE) and rel.count('/') >= 2:
+                outside.add(os.path.normpath(rel))
+    made: set[str] = set()
+    for rel in sorted(tops) + sorted(outside):
+        source = os.path.normpath(os.path.join(here, rel))
+        target = os.path.normpath(os.path.join(into, rel))
+        if os.path.exists(source) and not os.path.lexists(target):
+            parent = os.path.dirname(target)
+            if parent not in made:
+                os.makedirs(parent, exist_ok=True)
+                made.add(parent)
+            os.symlink(source, target)
 
 
 @pytest.fixture(scope='module')
@@ -129,6 +135,42 @@ def _run(installed, *argv: str, timeout: float = 120) -> subprocess.CompletedPro
                           capture_output=True, text=True, timeout=timeout)
 
 
+WHERE = ('import mre_control; from mre_control.runtime.package import package_file; '
+         "print(mre_control.__file__); print(package_file('config/mre_control.yaml')); "
+         "print(package_file('config/fastdds.xml'))")
+
+
+@pytest.fixture(scope='module')
+def commands(installed) -> dict[str, subprocess.CompletedProcess]:
+    """The installed commands that do not run in real time, all started at once (each
+    spends most of its time starting Python and importing; none writes where another
+    reads): name -> CompletedProcess."""
+    venv, env, tmp = installed
+    argvs = {
+        'pip check': ('python', '-m', 'pip', 'check'),
+        'where': ('python', '-c', WHERE),
+        'help': ('mre', '--help'),
+        'simulate': ('mre', 'simulate', '--scenario', 'bump', '--duration', '0.5', '--quiet',
+                     '--out', str(tmp / 'sim')),
+        'report': ('mre', 'report', str(REPO / 'bags' / 'bump_proposed'), '--out',
+                   str(tmp / 'report')),
+    }
+    procs = {name: subprocess.Popen([str(venv / 'bin' / argv[0]), *argv[1:]], env=env,
+                                    cwd=tmp, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                    text=True) for name, argv in argvs.items()}
+    done = {}
+    try:
+        for name, proc in procs.items():
+            out, err = proc.communicate(timeout=300)
+            done[name] = subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    return done
+
+
 @pytest.mark.slow
 def test_the_build_makes_an_sdist_and_a_wheel_with_the_package_data(installed):
     _, _, tmp = installed
@@ -146,15 +188,11 @@ def test_the_build_makes_an_sdist_and_a_wheel_with_the_package_data(installed):
 
 
 @pytest.mark.slow
-def test_pip_check_passes_and_the_package_is_the_installed_one(installed):
+def test_pip_check_passes_and_the_package_is_the_installed_one(installed, commands):
     venv, _, tmp = installed
-    check = _run(installed, 'python', '-m', 'pip', 'check')
+    check = commands['pip check']
     assert check.returncode == 0, check.stdout + check.stderr
-    where = _run(installed, 'python', '-c', 'import mre_control, sys; '
-                 'from mre_control.runtime.package import package_file; '
-                 'print(mre_control.__file__); '
-                 "print(package_file('config/mre_control.yaml')); "
-                 "print(package_file('config/fastdds.xml'))")
+    where = commands['where']
     assert where.returncode == 0, where.stderr
     lines = [Path(line) for line in where.stdout.split()]
     assert all(p.is_relative_to(venv) for p in lines), lines        # not the repository
@@ -162,18 +200,16 @@ def test_pip_check_passes_and_the_package_is_the_installed_one(installed):
 
 
 @pytest.mark.slow
-def test_the_commands_run_from_the_installed_wheel(installed):
+def test_the_commands_run_from_the_installed_wheel(installed, commands):
     _, _, tmp = installed
-    helped = _run(installed, 'mre', '--help')
+    helped = commands['help']
     assert helped.returncode == 0 and 'simulate' in helped.stdout, helped.stderr
-    sim = _run(installed, 'mre', 'simulate', '--scenario', 'bump', '--duration', '0.5',
-               '--quiet', '--out', str(tmp / 'sim'))
+    sim = commands['simulate']
     assert sim.returncode == 0, sim.stderr
     assert 'engine native' in sim.stderr                   # built with a compiler here
     doc = json.loads((tmp / 'sim' / 'run.json').read_text())
     assert doc['engine'] == 'native' and doc['duration'] == 0.5
-    report = _run(installed, 'mre', 'report', str(REPO / 'bags' / 'bump_proposed'), '--out',
-                  str(tmp / 'report'))
+    report = commands['report']
     assert report.returncode == 0, report.stdout + report.stderr
     assert (tmp / 'report' / 'metrics.json').is_file()
 
@@ -182,7 +218,8 @@ def test_the_commands_run_from_the_installed_wheel(installed):
 @pytest.mark.ros
 def test_mre_run_from_the_installed_wheel(installed):
     _, _, tmp = installed
-    run = _run(installed, 'mre', 'run', '--duration', '2', '--no-record', '--quiet',
+    # alone (real time, 1 kHz); 0.5 s of it: what is checked is where it ran from
+    run = _run(installed, 'mre', 'run', '--duration', '0.5', '--no-record', '--quiet',
                '--out', str(tmp / 'run'), timeout=180)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     suite = json.loads((tmp / 'run' / 'run.json').read_text())['suite']
