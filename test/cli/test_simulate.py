@@ -1,5 +1,7 @@
 """`mre simulate`: the files it writes and what they contain."""
+import contextlib
 import csv
+import io
 import json
 
 import pytest
@@ -37,17 +39,27 @@ def test_simulate_writes_timeseries_and_run_json(tmp_path, capsys):
     assert 'rms_acc_s' in capsys.readouterr().out
 
 
-def test_compare_runs_every_strategy_and_writes_figures(tmp_path, capsys):
-    rc = main(['simulate', '--compare', '--scenario', 'bump', '--duration', '0.2', '--quiet',
-               '--set', 'road.start=0.02', '--out', str(tmp_path)])
+@pytest.fixture(scope='module')
+def compared(tmp_path_factory):
+    """One ``mre simulate --compare`` (every strategy and its figures; most of the time
+    goes into drawing them), read by the tests below: (exit code, stdout, out dir)."""
+    out = tmp_path_factory.mktemp('compare')
+    table = io.StringIO()
+    with contextlib.redirect_stdout(table):
+        rc = main(['simulate', '--compare', '--scenario', 'bump', '--duration', '0.2',
+                   '--quiet', '--set', 'road.start=0.02', '--out', str(out)])
+    return rc, table.getvalue(), out
+
+
+def test_compare_runs_every_strategy_and_writes_figures(compared):
+    rc, table, out = compared
     assert rc == 0
-    table = capsys.readouterr().out
     for strategy in ('proposed', 'adaptive', 'ann', 'passive', 'skyhook', 'groundhook'):
-        assert (tmp_path / strategy / 'run.json').exists()
+        assert (out / strategy / 'run.json').exists()
         assert strategy in table
     for name in ('displacement', 'acceleration', 'switching', 'force', 'estimates',
                  'hysteresis', 'current'):
-        png = tmp_path / 'figures' / f'{name}.png'
+        png = out / 'figures' / f'{name}.png'
         assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
 
 
@@ -175,10 +187,10 @@ def test_settling_time_not_settled_is_said_and_null(tmp_path, capsys):
     assert json.loads((tmp_path / 'run.json').read_text())['metrics']['settling_time'] is None
 
 
-def test_compare_table_has_units_and_every_strategy(tmp_path, capsys):
-    assert main(['simulate', '--compare', '--scenario', 'bump', '--duration', '0.2',
-                 '--quiet', '--out', str(tmp_path)]) == 0
-    header, rows = _table(capsys.readouterr().out)
+def test_compare_table_has_units_and_every_strategy(compared):
+    rc, table, _ = compared
+    assert rc == 0
+    header, rows = _table(table)
     assert header[:2] == ['metric', 'unit'] and len(header) == 2 + 6
     assert rows['peak_xs'][0] == 'mm' and rows['contact_loss_fraction'][0] == '%'
 
