@@ -244,12 +244,14 @@ state_estimator:
     model: 'kinematic'
     # Crossover of the position washout [Hz]: xs, xu content below it is given up (the pseudo-measurement xs = xu = 0). (range [0.0001, 10.0])
     washout_hz: 0.05
-    # Least white acceleration sd per sample the filter assumes [m/s^2]. (range [1.0e-06, 10.0])
+    # Least white acceleration sd per sample the filter assumes [m/s^2] (a numerical floor for an exact sensor). (range [1.0e-06, 10.0])
     acc_sd_floor: 0.001
     # Least deflection measurement sd [m]. (range [1.0e-09, 0.01])
     deflection_sd_floor: 1.0e-07
     # Prior sd of each accelerometer bias [m/s^2] (initial condition). (range [0.0, 100.0]; read-only)
     bias_sd0: 1.0
+    # kinematic: prior sd of the deflection sensor zero error [m] (initial condition). (range [0.0, 0.01]; read-only)
+    deflection_bias_sd0: 0.0001
     # Prior sd of the positions [m] (initial condition). (range [1.0e-09, 1.0]; read-only)
     position_sd0: 1.0e-06
     # Prior sd of the velocities [m/s] (initial condition). (range [1.0e-09, 10.0]; read-only)
@@ -262,6 +264,8 @@ state_estimator:
     acc_prior_sd: 20.0
     # Rejected or missing samples in a row after which a channel is lost (degraded, /diagnostics WARN) [-]. (range [1, 100000])
     missing_limit: 20
+    # kinematic: rate of the innovation-based fit of the force-step noise (after coil current changes) [-]; 0: the uniform-timing model as is. (range [0.0, 1.0])
+    step_adapt_rate: 0.03
     # A sensor topic with no message for this long [s] is missing: /diagnostics WARN, and samples no longer wait for it. (range [0.001, 60.0])
     sensor_timeout: 0.05
     # Subscribers of /mre/state to wait for before subscribing to the sensor topics [-] (so the plant, which waits for this node on them, starts once the whole loop is matched). (range [0, 100]; read-only)

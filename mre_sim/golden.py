@@ -215,14 +215,22 @@ def write_rig_bag(path: os.PathLike | str, scenario: str = 'bump', strategy: str
 
 
 def rig_replay(path: os.PathLike | str) -> dict[str, np.ndarray]:
-    """Feed a rig bag's raw sensor samples (and the applied current its /mre/state
-    carries) through the estimator core, as the state_estimator node does, and return
+    """Feed a rig bag's raw sensor samples (with the variance each Imu carries, and the
+    applied current its /mre/state carries) through the estimator core, as the
+    state_estimator node does, and return
     the recorded and the recomputed estimates: ``{name: array}`` for ``xs, vs, xu, vu``
     (recorded) and ``xs_replayed`` .. (recomputed), one row per sample."""
     from mre_control.bag.reader import read_bag
     from mre_control.core.estimator import EstimatorParams, StateEstimator
     from mre_control.core.sensors import sensor_suite
     from mre_control.ros.guard import read_state
+    from mre_control.ros.imu import GIVEN, NOT_PROVIDED, z_variance
+
+    def imu(msg) -> tuple[float | None, float | None]:
+        variance, how = z_variance(msg.linear_acceleration_covariance)
+        return (None if how == NOT_PROVIDED else msg.linear_acceleration.z,
+                variance if how == GIVEN else None)
+
     custom = read_metadata(Path(path)).get('custom_data') or {}
     rate = float(custom['mre.rate_hz'])
     data = read_bag(path, RIG_BAG_TOPICS)
@@ -235,8 +243,8 @@ def rig_replay(path: os.PathLike | str) -> dict[str, np.ndarray]:
                                                    'vs_replayed', 'xu_replayed',
                                                    'vu_replayed')}
     for k, recorded in enumerate(state):
-        e = est.update(acc_s[k].linear_acceleration.z, acc_u[k].linear_acceleration.z,
-                       defl[k].position[0], recorded[5])
+        (a_s, v_s), (a_u, v_u) = imu(acc_s[k]), imu(acc_u[k])
+        e = est.update(a_s, a_u, defl[k].position[0], recorded[5], (v_s, v_u, None))
         for name, value in zip(('xs', 'vs', 'xu', 'vu'), recorded[:4]):
             out[name].append(value)
         for name, value in zip(('xs', 'vs', 'xu', 'vu'), (e.xs, e.vs, e.xu, e.vu)):

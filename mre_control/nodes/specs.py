@@ -389,9 +389,12 @@ _ESTIMATOR_FIELDS: dict[str, str] = {
              'or quarter_car (the nominal quarter car; for study) (structural).',
     'washout_hz': 'Crossover of the position washout [Hz]: xs, xu content below it is '
                   'given up (the pseudo-measurement xs = xu = 0).',
-    'acc_sd_floor': 'Least white acceleration sd per sample the filter assumes [m/s^2].',
+    'acc_sd_floor': 'Least white acceleration sd per sample the filter assumes [m/s^2] '
+                    '(a numerical floor for an exact sensor).',
     'deflection_sd_floor': 'Least deflection measurement sd [m].',
     'bias_sd0': 'Prior sd of each accelerometer bias [m/s^2] (initial condition).',
+    'deflection_bias_sd0': 'kinematic: prior sd of the deflection sensor zero error [m] '
+                           '(initial condition).',
     'position_sd0': 'Prior sd of the positions [m] (initial condition).',
     'velocity_sd0': 'Prior sd of the velocities [m/s] (initial condition).',
     'model_acc_sd': 'quarter_car: sd of the unmodelled acceleration per sample [m/s^2].',
@@ -399,8 +402,11 @@ _ESTIMATOR_FIELDS: dict[str, str] = {
     'acc_prior_sd': 'kinematic: sd of an acceleration whose sensor is lost [m/s^2].',
     'missing_limit': 'Rejected or missing samples in a row after which a channel is lost '
                      '(degraded, /diagnostics WARN) [-].',
+    'step_adapt_rate': 'kinematic: rate of the innovation-based fit of the force-step noise '
+                       '(after coil current changes) [-]; 0: the uniform-timing model as is.',
 }
-_ESTIMATOR_READ_ONLY = {'model', 'bias_sd0', 'position_sd0', 'velocity_sd0'}
+_ESTIMATOR_READ_ONLY = {'model', 'bias_sd0', 'deflection_bias_sd0', 'position_sd0',
+                        'velocity_sd0'}
 
 
 def estimator_specs() -> list[ParamSpec]:

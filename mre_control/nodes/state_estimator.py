@@ -9,8 +9,9 @@ mre_coil`` as the plant does: positions [m], velocities [m/s], effort[3] = the c
 applied over the period that ended at the sample) with the sample's stamp. The road is
 not estimated by the default model: its joint reads 0.
 
-A sample is processed once every channel that is not *missing* has delivered it, or at
-once with what it has when a newer sample arrives on any channel (a lost message). A
+A sample is processed once every channel that is not *missing* has delivered its
+message (usable or not), or at once with what it has when a newer sample arrives on any
+channel (a lost message). A
 channel with no message for ``sensor_timeout`` (counted from the first sample of any
 channel) is missing: /diagnostics WARN names it and
 samples stop waiting for it; the core bridges it (the kinematic model holds the last
@@ -18,6 +19,13 @@ acceleration, then a wide prior; the deflection update is skipped) and flags the
 estimate ``degraded`` after ``missing_limit`` samples. A malformed message (no
 ``absorber`` joint) counts as the channel's missing reading; a non-finite reading or one
 at the channel's rail is rejected by the core and counted; neither reaches the state.
+
+Noise of each reading: an Imu's ``linear_acceleration_covariance[8]`` is the variance
+of its z reading for the core (:func:`mre_control.ros.imu.z_variance`); all zeros
+(unknown) uses the grade's; ``-1`` in element 0 says the message has no linear
+acceleration, so its reading counts as missing (``acceleration_not_provided_<channel>``);
+a negative or non-finite covariance is counted (``bad_covariance_<channel>``) and the
+grade's variance used. The deflection's JointState carries no variance: the grade's.
 
 The applied current: the newest ``/mre/current_cmd`` stamped before the sample
 (``initial_current`` before the first). In lockstep the sample waits for the command of
@@ -43,6 +51,7 @@ from mre_control.nodes.specs import ESTIMATOR_NODE, estimator_specs
 from mre_control.ros.control_path.path import ControlPathNode
 from mre_control.ros.diagnostics import Diagnostics, default_level
 from mre_control.ros.guard import all_finite
+from mre_control.ros.imu import BAD, GIVEN, NOT_PROVIDED, z_variance
 from mre_control.ros.loop_stats import LoopStats
 from mre_control.ros.parameters import ACCEPTED, declare_specs, group, overlay, refused
 from mre_control.ros.process import run_nodes
@@ -100,14 +109,18 @@ class StateEstimatorNode(ControlPathNode):
                                     sensor_qos(int(v['qos_depth']), reliable=self.lockstep),
                                     names=STATE_NAMES)
         self.stats = LoopStats(self.dt_ns, latency=not self.lockstep)
-        self.pending: dict[int, list[Any]] = {}     # stamp -> a reading per channel
+        # stamp -> [a reading per channel (None: none usable), its variance (None: the
+        # grade's), whether its message arrived]
+        self.pending: dict[int, list[list[Any]]] = {}
         self.last_stamp: int | None = None
         self.currents: list[tuple[int, float]] = []  # (stamp, current) not yet applied
         self.current = float(v['initial_current'])
         self.current_stamp = -1                      # stamp of the command applied
         self.heard: dict[str, float] = {}    # monotonic time of each channel's last message
         self.missing: set[str] = set()
-        self.counters = {'malformed': 0, 'incomplete': 0, 'resets_seen': 0}
+        self.counters = {'malformed': 0, 'incomplete': 0, 'resets_seen': 0,
+                         **{f'{what}_{c}': 0 for c in CHANNELS[:2]
+                            for what in ('bad_covariance', 'acceleration_not_provided')}}
         self._nis: list[float] = []
         self.output = None                           # the last EstimatorOutput
         self.sensor_subs: list[Any] = []
@@ -175,15 +188,29 @@ class StateEstimatorNode(ControlPathNode):
             else:
                 self.stats.count('late')
             return
+        variance = None
         if channel == 'deflection':
             value = deflection_reading(msg)
             if value is None:
                 self.counters['malformed'] += 1
         else:
-            value = imu_reading(msg)
-        row = self.pending.setdefault(stamp, [None, None, None])
-        row[CHANNELS.index(channel)] = value
+            value, variance = self._imu(channel, msg)
+        readings, variances, arrived = self.pending.setdefault(
+            stamp, [[None] * 3, [None] * 3, [False] * 3])
+        i = CHANNELS.index(channel)
+        readings[i], variances[i], arrived[i] = value, variance, True
         self._flush(newest=stamp)
+
+    def _imu(self, channel: str, msg: Any) -> tuple[float | None, float | None]:
+        """The z reading [m/s²] of an Imu and its variance [(m/s²)²] (None: the grade's),
+        by the message's covariance convention; counts what is not usable."""
+        variance, how = z_variance(msg.linear_acceleration_covariance)
+        if how == NOT_PROVIDED:
+            self.counters[f'acceleration_not_provided_{channel}'] += 1
+            return None, None
+        if how == BAD:
+            self.counters[f'bad_covariance_{channel}'] += 1
+        return imu_reading(msg), variance if how == GIVEN else None
 
     def _check_sensors(self) -> None:
         """Flag the channels silent for sensor_timeout (samples stop waiting for them)."""
@@ -198,8 +225,8 @@ class StateEstimatorNode(ControlPathNode):
         self._flush()
 
     # -- fusion -------------------------------------------------------------------------
-    def _complete(self, row: list[Any]) -> bool:
-        return all(row[i] is not None or c in self.missing for i, c in enumerate(CHANNELS))
+    def _complete(self, row: list[list[Any]]) -> bool:
+        return all(row[2][i] or c in self.missing for i, c in enumerate(CHANNELS))
 
     def _flush(self, newest: int | None = None) -> None:
         """Process the pending samples in stamp order: complete ones, and any older than
@@ -226,11 +253,12 @@ class StateEstimatorNode(ControlPathNode):
             return self.current_stamp >= stamp - self.dt_ns
         return True
 
-    def _process(self, stamp: int, row: list[Any]) -> None:
+    def _process(self, stamp: int, row: list[list[Any]]) -> None:
         t_start = time.perf_counter_ns()
         recv = now_ns(self)
         resets = self.core.resets
-        e = self.core.update(row[0], row[1], row[2], self.current)
+        (acc_s, acc_u, deflection), variances, _ = row
+        e = self.core.update(acc_s, acc_u, deflection, self.current, tuple(variances))
         if self.core.resets != resets:
             self.counters['resets_seen'] += 1
         self.last_stamp = stamp
@@ -259,7 +287,9 @@ class StateEstimatorNode(ControlPathNode):
                 **{f'rejected_{k}': n for k, n in self.core.rejected.items()},
                 'filter_resets': self.core.resets, **self.counters,
                 'bias_s': e.bs if e is not None else 0.0,
-                'bias_u': e.bu if e is not None else 0.0}
+                'bias_u': e.bu if e is not None else 0.0,
+                'bias_deflection': self.core.x[6] if 'bd' in self.core.names else 0.0,
+                'step_scale': self.core.step_scale}
 
     def _level(self, values: dict[str, Any]) -> tuple[bytes, str]:
         from diagnostic_msgs.msg import DiagnosticStatus

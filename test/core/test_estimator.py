@@ -1,4 +1,5 @@
 """Kalman state estimator: consistency, convergence on a run, bad samples."""
+from dataclasses import replace
 import math
 
 import numpy as np
@@ -13,7 +14,7 @@ from mre_control.core.rig import (
     truth_signals,
     unsprung_acceleration,
 )
-from mre_control.core.sensors import DeflectionSpec, SensorSuite, sensor_suite
+from mre_control.core.sensors import CHANNELS, DeflectionSpec, SensorSuite, sense, sensor_suite
 from mre_sim.quarter_car import derivatives
 from mre_sim.simulation import config_from_settings, simulate
 
@@ -60,6 +61,165 @@ def test_nis_mean_in_band_on_a_consistent_model():
     assert lo < nis.mean() < hi, (lo, nis.mean(), hi)
 
 
+def _model_truth(n, rng, steps=None):
+    """A truth the kinematic model describes exactly: each mass's acceleration between
+    samples is the trapezoid of its samples, except in the periods of ``steps``
+    (period k -> (c_s, c_u, u/dt)) where both step by c at u before the period's end.
+    A 1 Hz spring-damper on each mass (on the previous sample's state) keeps it about
+    its equilibrium, as the washout assumes. Returns the sampled accelerations (2, n)
+    and the deflection (n,)."""
+    t = np.arange(n) * DT
+    # from rest (a(0) = 0): the sensors repeat their first reading until the delayed
+    # ones arrive, which is the rig at rest
+    drive = np.stack([2.0 * np.sin(2 * np.pi * 3 * t), -1.5 * np.sin(2 * np.pi * 7 * t)])
+    w = 2 * np.pi * 1.0
+    level = np.zeros(2)
+    acc, pos, vel = np.zeros((2, n)), np.zeros((2, n)), np.zeros((2, n))
+    for k in range(1, n):
+        ex = ev = np.zeros(2)
+        if steps and k in steps:
+            cs, cu, frac = steps[k]
+            c, u = np.array([cs, cu]), frac * DT
+            level = level + c
+            ex, ev = c * (u * u / 2 - DT * DT / 6), c * (u - DT / 2)
+        acc[:, k] = drive[:, k] + level - w * w * pos[:, k - 1] - w * vel[:, k - 1]
+        a0, a1 = acc[:, k - 1], acc[:, k]
+        pos[:, k] = pos[:, k - 1] + DT * vel[:, k - 1] + DT * DT * (2 * a0 + a1) / 6 + ex
+        vel[:, k] = vel[:, k - 1] + DT * 0.5 * (a0 + a1) + ev
+    return acc, pos[0] - pos[1]
+
+
+TYPICAL_NO_RANGE = SensorSuite(*(replace(sensor_suite('typical').channel(c), range=math.inf)
+                                 for c in CHANNELS))
+"""The typical grade's noise, offsets, drift, LSB and delays (2, 2, 1 samples), no range."""
+
+
+def _nis_of(est, raw, currents=None):
+    out = [est.update(raw['acc_s'][k], raw['acc_u'][k], raw['deflection'][k],
+                      0.0 if currents is None else currents[k]) for k in range(len(raw['acc_s']))]
+    nis = np.array([o.nis for o in out])
+    return nis[np.isfinite(nis)], out     # NaN: the samples the realigned filter waits out
+
+
+def test_nis_in_band_with_offsets_drift_lsb_and_delays():
+    # The sensor model (sensors.sense: offsets, random-walk drift, noise, LSB, delays)
+    # reading a truth the filter's model describes: the realigned filter, with the
+    # deflection zero error as a state, is consistent.
+    acc, defl = _model_truth(6000, np.random.default_rng(5))
+    raw = sense(acc[0], acc[1], defl, TYPICAL_NO_RANGE, DT, seed=4)
+    nis, _ = _nis_of(StateEstimator(EstimatorParams(), TYPICAL_NO_RANGE, DT), raw)
+    lo, hi = nis_band(len(nis), 1)
+    assert lo < nis.mean() < hi, (lo, nis.mean(), hi)
+
+
+def _steps(rng, n, every, frac=None):
+    """Force steps every ``every`` periods, as a current switched on and off: each step
+    undoes the one before and adds a new one (the absorber force changes with the state)."""
+    steps, last = {}, np.zeros(2)
+    for k in range(every, n, every):
+        new = np.array([rng.uniform(-2, 2), rng.uniform(-6, 6)]) if not last.any() else 0 * last
+        c = new - last
+        steps[k] = (c[0], c[1], rng.uniform() if frac is None else frac)
+        last = new
+    return steps
+
+
+def _currents(n, steps):
+    """The applied current [A] over the period ending at each sample: it changes at the
+    samples that end a stepped period."""
+    level, out = 0.0, []
+    for k in range(n):
+        if k in steps:
+            level = 2.0 - level
+        out.append(level)
+    return out
+
+
+def test_nis_in_band_with_force_steps_at_uniform_times():
+    # Force steps at a uniform time within the periods where the current changed: the
+    # step-noise model as derived (no fit) is consistent.
+    rng = np.random.default_rng(11)
+    n = 6000
+    steps = _steps(rng, n, 25)
+    acc, defl = _model_truth(n, rng, steps)
+    raw = sense(acc[0], acc[1], defl, TYPICAL_NO_RANGE, DT, seed=11)
+    est = StateEstimator(EstimatorParams(step_adapt_rate=0.0), TYPICAL_NO_RANGE, DT)
+    nis, _ = _nis_of(est, raw, _currents(n, steps))
+    lo, hi = nis_band(len(nis), 1)
+    assert lo < nis.mean() < hi, (lo, nis.mean(), hi)
+
+
+def test_the_step_noise_fit_takes_a_step_the_model_does_not_expect():
+    # Steps right at the period start (a zero-order-hold amplifier and an absorber
+    # without lag: the simulated plant) leave errors at the edge of the uniform-timing
+    # model: as derived the filter is overconfident; the innovation-based fit raises the
+    # step-noise scale until the NIS is in band.
+    rng = np.random.default_rng(12)
+    n = 6000
+    steps = _steps(rng, n, 25, frac=1.0)
+    acc, defl = _model_truth(n, rng, steps)
+    raw = sense(acc[0], acc[1], defl, TYPICAL_NO_RANGE, DT, seed=12)
+    currents = _currents(n, steps)
+    fixed, _ = _nis_of(StateEstimator(EstimatorParams(step_adapt_rate=0.0),
+                                      TYPICAL_NO_RANGE, DT), raw, currents)
+    est = StateEstimator(EstimatorParams(), TYPICAL_NO_RANGE, DT)
+    fitted, _ = _nis_of(est, raw, currents)
+    lo, hi = nis_band(len(fitted), 1)
+    assert fixed.mean() > hi
+    assert lo < fitted.mean() < hi, (lo, fitted.mean(), hi)
+    # a start step leaves 3x (velocity) to 5x (position) the uniform model's variance
+    assert est.step_scale > 2.0
+
+
+def test_realigned_delays_see_the_undelayed_samples():
+    # Delays only (no noise): the realigned filter processes the same samples as the
+    # filter of the undelayed suite, lag samples later, so its NIS and internal state are
+    # those of the undelayed filter, shifted.
+    rng = np.random.default_rng(2)
+    n = 600
+    steps = _steps(rng, n, 30)
+    acc, defl = _model_truth(n, rng, steps)
+    currents = _currents(n, steps)
+    delayed = SensorSuite(*(replace(SensorSuite().channel(c), delay=d)
+                            for c, d in zip(CHANNELS, (3, 1, 2))))
+    raw = sense(acc[0], acc[1], defl, delayed, DT, seed=0)
+    truth = {'acc_s': acc[0], 'acc_u': acc[1], 'deflection': defl}
+    plain, late = (StateEstimator(EstimatorParams(), s, DT) for s in (SensorSuite(), delayed))
+    assert late.lag == 3
+    states, nis_plain = [], []
+    for k in range(n):
+        nis_plain.append(plain.update(truth['acc_s'][k], truth['acc_u'][k],
+                                      truth['deflection'][k], currents[k]).nis)
+        states.append(list(plain.x))
+    nis_late, late_states = [], []
+    for k in range(n):
+        nis_late.append(late.update(raw['acc_s'][k], raw['acc_u'][k], raw['deflection'][k],
+                                    currents[k]).nis)
+        late_states.append(list(late.x))
+    # for its first lag samples the late filter holds its prior (the readings are the
+    # sensors' repeats of the first one), then it runs the plain filter's steps
+    assert np.isnan(nis_late[:3]).all()
+    assert nis_late[3:] == nis_plain[:n - 3]
+    assert late_states[3:] == states[:n - 3]
+    # and its output, carried forward on the held acceleration, follows the truth
+    e = late.output()
+    assert abs(e.vs - plain.output().vs) < 3 * abs(acc[0]).max() * 3 * DT
+
+
+def test_a_reading_s_own_variance_is_the_suite_s():
+    # Per-sample variances handed in equal a suite whose noise model has them.
+    acc, defl = _model_truth(1500, np.random.default_rng(8))
+    raw = sense(acc[0], acc[1], defl, TYPICAL_NO_RANGE, DT, seed=6)
+    var = tuple(TYPICAL_NO_RANGE.channel(c).white_variance(DT) for c in CHANNELS)
+    exact = SensorSuite(*(replace(TYPICAL_NO_RANGE.channel(c), noise_density=0.0,
+                                  resolution=0.0) for c in CHANNELS))
+    told, tuned = (StateEstimator(EstimatorParams(), s, DT) for s in (exact, TYPICAL_NO_RANGE))
+    for k in range(1500):
+        a = told.update(raw['acc_s'][k], raw['acc_u'][k], raw['deflection'][k], 0.0, var)
+        b = tuned.update(raw['acc_s'][k], raw['acc_u'][k], raw['deflection'][k], 0.0)
+        assert a == b, k
+
+
 def test_nis_band_matches_tabulated_chi_square():
     # chi2(0.025, 10) = 3.247, chi2(0.975, 10) = 20.483 (standard tables); N = 1
     lo, hi = nis_band(1, 10)
@@ -73,11 +233,10 @@ def test_converges_on_a_simulated_run(bump_run, grade):
     e = estimate_run(c, cfg.plant, cfg.dt, suite, EstimatorParams(), seed=2)
     defl_err = (e['xs_hat'] - e['xu_hat']) - (c['xs'] - c['xu'])
     # Deflection: the sensor reads it directly; the error is within its noise + LSB
-    # (+ the unmodelled 1-sample delay times the peak deflection rate 0.03 m/s),
-    # For the exact sensor the filter trusts its prediction (white-acceleration floor
-    # 1e-3 m/s²: one period adds 0.5 nm sd) more than its 0.1 um deflection floor, so
-    # the trapezoid's error on the 28 Hz absorber mode (a few um) is not fully removed:
-    # bound 5 um, 1 % of the 0.47 mm peak deflection.
+    # + zero error (+ the delay, now modelled, times the peak deflection rate 0.03 m/s).
+    # For the exact sensor the filter weighs its prediction against its 0.1 um
+    # deflection floor, so the trapezoid's error at the force steps (a few um) is not
+    # fully removed: bound 5 um, 1 % of the 0.47 mm peak deflection.
     d = suite.deflection
     bound = (math.sqrt(d.white_variance(cfg.dt)) + abs(d.bias) + d.delay * cfg.dt * 0.03
              if grade == 'typical' else 5e-6)

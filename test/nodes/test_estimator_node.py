@@ -14,12 +14,14 @@ T0 = 1_000_000_000_000          # an arbitrary run start [ns]
 DT_NS = 1_000_000               # 1 kHz
 
 
-def _imu(stamp: int, az: float):
+def _imu(stamp: int, az: float, covariance=None):
     from sensor_msgs.msg import Imu
 
     from mre_control.ros.stamps import set_stamp
     m = Imu()
     m.linear_acceleration.z = az
+    if covariance is not None:
+        m.linear_acceleration_covariance = [float(c) for c in covariance]
     set_stamp(m.header.stamp, stamp)
     return m
 
@@ -57,13 +59,14 @@ class Rig:
         self.current = ros.publisher(JointState, TOPICS['current'], command_qos())
 
     def sample(self, k: int, acc_s=None, acc_u=None, deflection=None, names=('absorber',),
-               expect: bool = True):
-        """Publish the channels given of sample k; return /mre/state's answer."""
+               expect: bool = True, covariance=(None, None)):
+        """Publish the channels given of sample k (the Imus with ``covariance``, None:
+        all zeros); return /mre/state's answer."""
         n = len(self.out)
         stamp = T0 + k * DT_NS
-        for key, value in (('acc_s', acc_s), ('acc_u', acc_u)):
+        for key, value, cov in (('acc_s', acc_s, covariance[0]), ('acc_u', acc_u, covariance[1])):
             if value is not None:
-                self.pubs[key].publish(_imu(stamp, value))
+                self.pubs[key].publish(_imu(stamp, value, cov))
         if deflection is not None:
             self.pubs['deflection'].publish(_joint(stamp, names, [deflection]))
         got = self.ros.spin_until(lambda: len(self.out) > n, timeout=5.0 if expect else 0.3)
@@ -141,6 +144,47 @@ def test_bad_readings_are_counted_and_never_reach_the_state(ros):
     assert rig.node.counters['malformed'] == 1
     values = rig.node._extra()
     assert values['rejected_acc_s_non_finite'] == 1 and values['malformed'] == 1
+
+
+def _cov(zz: float, xx: float = 0.0):
+    return [xx, 0, 0, 0, 0, 0, 0, 0, zz]
+
+
+def test_an_imu_s_own_covariance_is_the_noise_of_its_reading(ros):
+    # Each Imu's linear_acceleration_covariance[8] is its reading's variance; all zeros
+    # is "unknown" (the grade's); -1 in element 0 is "no linear acceleration in this
+    # message" (the reading is missing); a negative or non-finite one is counted and the
+    # grade's used (sensor_msgs/Imu.msg).
+    rig = Rig(ros)
+    core = _core()
+    v_big = 50 * sensor_suite_variance()
+    cases = [((_cov(v_big), _cov(v_big / 4)), (v_big, v_big / 4), (True, True)),
+             ((None, None), (None, None), (True, True)),
+             ((_cov(0.0, xx=-1.0), None), (None, None), (False, True)),
+             ((_cov(-3.0), _cov(math.nan)), (None, None), (True, True)),
+             ((_cov(v_big), _cov(1e-12)), (v_big, 1e-12), (True, True))] * 6
+    for k, (raw, (cov, want_var, used)) in enumerate(zip(_readings(len(cases)), cases)):
+        msg = rig.sample(k, *raw, covariance=cov)
+        readings = [raw[i] if used[i] else None for i in (0, 1)]
+        e = core.update(*readings, raw[2], 0.0, (*want_var, None))
+        assert _state(msg)[:4] == (e.xs, e.vs, e.xu, e.vu), k
+    # the variance matters (the comparison above is not of a term the core ignores)
+    grade, told = _core(), _core()
+    for raw in _readings(10):
+        a = grade.update(*raw)
+        b = told.update(*raw, 0.0, (v_big, v_big / 4, None))
+    assert (a.xs, a.vs) != (b.xs, b.vs)
+    counters = rig.node.counters
+    assert counters['acceleration_not_provided_acc_s'] == 6
+    assert counters['bad_covariance_acc_s'] == 6 and counters['bad_covariance_acc_u'] == 6
+    assert rig.node.core.rejected['acc_s_missing'] == 6
+    values = rig.node._extra()
+    assert values['bad_covariance_acc_u'] == 6
+
+
+def sensor_suite_variance() -> float:
+    from mre_control.core.sensors import sensor_suite
+    return sensor_suite('typical').acc_s.white_variance(1e-3)
 
 
 def test_missing_sensor_warns_and_the_state_goes_on(ros):
