@@ -131,7 +131,7 @@ class EstimatorParams:
     road_rate_sd: float = 0.5
     acc_prior_sd: float = 20.0
     missing_limit: int = 20
-    step_adapt_rate: float = 0.03
+    step_adapt_rate: float = 0.06
 
     RANGES = {
         'washout_hz': (1e-4, 10.0), 'acc_sd_floor': (1e-6, 10.0),
@@ -227,6 +227,7 @@ class StateEstimator:
         self.resets = 0
         # kinematic: every channel realigned to the time of the most delayed one
         self.delays = tuple(suite.channel(c).delay for c in CHANNELS)
+        self._rails = {c: suite.channel(c).rails for c in CHANNELS}
         self.lag = max(self.delays) if params.model == 'kinematic' else 0
         self._setup()
         self.reset()
@@ -299,7 +300,7 @@ class StateEstimator:
         elif not math.isfinite(value):
             self.rejected[f'{name}_non_finite'] += 1
         else:
-            lo, hi = self.suite.channel(name).rails
+            lo, hi = self._rails[name]
             if lo < value < hi:
                 self._miss[name] = 0
                 return True

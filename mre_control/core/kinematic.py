@@ -124,15 +124,20 @@ def update(x: list[float], p: list[list[float]], row: Sequence[tuple[int, float]
            r: float) -> tuple[float, float]:
     """Scalar measurement update, in place, for a reading ``z = sum(c * x[i]) + v``,
     ``v ~ N(0, r)``, with ``row`` the (index, c) pairs; returns the innovation and its
-    variance ``(nu, s)``. ``P - K s K^T`` is the Joseph form for the optimal gain."""
-    ph = [sum(c * p[i][j] for j, c in row) for i in range(7)]
-    s = sum(c * ph[j] for j, c in row) + r
-    nu = z - sum(c * x[j] for j, c in row)
-    for i in range(7):
-        k = ph[i] / s
-        x[i] += k * nu
-        pi = p[i]
-        for j in range(i + 1):
-            pi[j] -= k * ph[j]
-            p[j][i] = pi[j]
+    variance ``(nu, s)``. ``P - P h h^T P / s`` equals the Joseph form for the optimal
+    gain; written as ``(Ph_i Ph_j) / s`` it stays exactly symmetric."""
+    if len(row) == 1:
+        (j, c), = row
+        ph = [c * pi[j] for pi in p]
+        s = c * ph[j] + r
+        nu = z - c * x[j]
+    else:
+        ph = [sum(c * pi[j] for j, c in row) for pi in p]
+        s = sum(c * ph[j] for j, c in row) + r
+        nu = z - sum(c * x[j] for j, c in row)
+    gain = nu / s
+    inv = 1.0 / s
+    for i, phi in enumerate(ph):
+        x[i] += phi * gain
+        p[i] = [pij - phi * phj * inv for pij, phj in zip(p[i], ph)]
     return nu, s
