@@ -425,8 +425,9 @@ def control_step(meas, phi_hat, st: ControllerState, cp: ControllerParams,
         # chi' = -k chi + b1^ ((u_a - Phi^) - u): what the applied force's departure from
         # the adaptive law's did to S, removed from the error the estimates adapt on.
         chi = st.chi + dt * (-cp.k_sliding * st.chi + b1 * ((u_a - phi_hat) - force))
-        new = ControllerState(b1, b2, b3, w_new, eps_new, xi_new, *cov, chi, vs, x, v,
-                              phi_hat, force, 1.0 + 0.0 * s)
+        p11, p12, p13, p22, p23, p33 = cov
+        new = ControllerState(b1, b2, b3, w_new, eps_new, xi_new, p11, p12, p13, p22, p23,
+                              p33, chi, vs, x, v, phi_hat, force, 1.0 + 0.0 * s)
     else:
         # Update laws (31a)-(31e). sign = -1 is what (32) demands under (13); +1 is printed.
         sign = -1.0 if cp.update_signs == 'derived' else 1.0

@@ -57,7 +57,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, fields
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -269,13 +269,16 @@ class StateEstimator:
               'vs': op.velocity_sd0, 'vu': op.velocity_sd0, 'bs': op.bias_sd0,
               'bu': op.bias_sd0, 'bd': op.deflection_bias_sd0}
         var = [max(sd[k], 1e-12) ** 2 for k in self.names]
+        self.x: Any
+        self.p: Any
         if op.model == 'kinematic':
             self.x = [0.0] * len(var)
             self.p = [[v if i == j else 0.0 for j in range(len(var))]
                       for i, v in enumerate(var)]
             # (reading or None, its variance or None) per channel, oldest first: the
             # oldest is the reading of the filter's time, lag samples back
-            self._queue = [deque(maxlen=self.lag - d + 1) for d in self.delays]
+            self._queue: list[deque[tuple[Any, Any]]] = [
+                deque(maxlen=self.lag - d + 1) for d in self.delays]
             self._currents: deque[float] = deque(maxlen=self.lag + 2)
             self._acc = [[math.nan, math.nan], [math.nan, math.nan]]  # a_{j-2}, a_{j-1}
             self._aligned_miss = [0, 0]
