@@ -264,8 +264,8 @@ state_estimator:
     acc_prior_sd: 20.0
     # Rejected or missing samples in a row after which a channel is lost (degraded, /diagnostics WARN) [-]. (range [1, 100000])
     missing_limit: 20
-    # kinematic: rate of the innovation-based fit of the force-step noise (after coil current changes) [-]; 0: the uniform-timing model as is. (range [0.0, 1.0])
-    step_adapt_rate: 0.06
+    # kinematic: rate of the innovation-based fit of the force-step noise (after coil current changes) and the curvature noise (elsewhere) [-]; 0: the derived terms as they are. (range [0.0, 1.0])
+    noise_fit_rate: 0.06
     # A sensor topic with no message for this long [s] is missing: /diagnostics WARN, and samples no longer wait for it. (range [0.001, 60.0])
     sensor_timeout: 0.05
     # Subscribers of /mre/state to wait for before subscribing to the sensor topics [-] (so the plant, which waits for this node on them, starts once the whole loop is matched). (range [0, 100]; read-only)

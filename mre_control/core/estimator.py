@@ -9,8 +9,8 @@ Two process models (``EstimatorParams.model``):
     measurement. Needs no plant model; its process noise is what the trapezoid neglects
     (:mod:`mre_control.core.kinematic`): the sensor noise, the curvature of the
     acceleration and, in a period where the applied current changed, the absorber's
-    force step at an unknown time, whose scale is fitted online to the innovations that
-    follow current changes (``step_adapt_rate``). Each channel's known sample delay is
+    force step at an unknown time; the scales of the last two are fitted online to the
+    innovations (``noise_fit_rate``). Each channel's known sample delay is
     modelled: the filter runs ``lag`` samples behind (the largest delay of the suite) on
     channels realigned to a common time, and its output is that estimate carried
     forward to the present on the accelerations that have arrived since, the last one
@@ -78,6 +78,10 @@ NIS_CAP = 20.0
 8e-6): a saturated or glitched sample must not blow the scale up."""
 STEP_SCALE_LIMITS = (1e-3, 1e3)
 """Range of the fitted step-noise scale [-]."""
+CURVATURE_SCALE_LIMITS = (1.0, 1e3)
+"""Range of the fitted curvature-noise scale [-]: the curvature of the samples is what a
+smooth acceleration misses at least; the fit only adds what a rough one (a road's
+roughness through the tyre) does between the samples."""
 STATE_NAMES = {'kinematic': kin.STATE,
                'quarter_car': ('xs', 'vs', 'xu', 'vu', 'zr', 'bs', 'bu')}
 
@@ -114,9 +118,9 @@ class EstimatorParams:
         kinematic: sd of an acceleration whose sensor is lost [m/s²], in [1e-3, 1e3].
     missing_limit : int
         Rejected samples in a row after which a channel is flagged lost, in [1, 100000].
-    step_adapt_rate : float
-        kinematic: rate [-] of the innovation-based fit of the force-step noise (0: the
-        uniform-timing model as is), in [0, 1].
+    noise_fit_rate : float
+        kinematic: rate [-] of the innovation-based fit of the force-step and curvature
+        noise scales (0: the derived terms as they are), in [0, 1].
     """
 
     model: str = 'kinematic'
@@ -131,7 +135,7 @@ class EstimatorParams:
     road_rate_sd: float = 0.5
     acc_prior_sd: float = 20.0
     missing_limit: int = 20
-    step_adapt_rate: float = 0.06
+    noise_fit_rate: float = 0.06
 
     RANGES = {
         'washout_hz': (1e-4, 10.0), 'acc_sd_floor': (1e-6, 10.0),
@@ -139,7 +143,7 @@ class EstimatorParams:
         'deflection_bias_sd0': (0.0, 1e-2),
         'position_sd0': (1e-9, 1.0), 'velocity_sd0': (1e-9, 10.0),
         'model_acc_sd': (1e-6, 100.0), 'road_rate_sd': (1e-6, 100.0),
-        'acc_prior_sd': (1e-3, 1e3), 'step_adapt_rate': (0.0, 1.0),
+        'acc_prior_sd': (1e-3, 1e3), 'noise_fit_rate': (0.0, 1.0),
     }
 
     def __post_init__(self) -> None:
@@ -281,7 +285,8 @@ class StateEstimator:
             self._aligned_miss = [0, 0]
             self._stepped = False        # whether the previous period had a force step
             self._since_step = STEP_SPAN   # periods since the last current change
-            self._step_scale = 1.0         # fitted scale of the step noise
+            self._step_scale = 1.0         # fitted scales of the step and curvature noise
+            self._curvature_scale = 1.0
             self._now = [0.0] * len(var)
         else:
             self.x = np.zeros(len(var))
@@ -312,6 +317,11 @@ class StateEstimator:
     def step_scale(self) -> float:
         """The fitted scale of the force-step noise [-] (1: the uniform-timing model)."""
         return self._step_scale if self.params.model == 'kinematic' else 1.0
+
+    @property
+    def curvature_scale(self) -> float:
+        """The fitted scale of the curvature noise [-] (1: a smooth acceleration)."""
+        return self._curvature_scale if self.params.model == 'kinematic' else 1.0
 
     @property
     def lost(self) -> dict[str, bool]:
@@ -357,7 +367,7 @@ class StateEstimator:
         elif not (self._stepped or math.isnan(a_prev)):
             # (a second difference across a step would be the step, not curvature)
             d2 = math.sqrt(max((a1 - 2.0 * a0 + a_prev) ** 2 - 6.0 * var, 0.0))
-            cxx, cxv, cvv = kin.curvature_noise(d2, dt)
+            cxx, cxv, cvv = (self._curvature_scale * v for v in kin.curvature_noise(d2, dt))
             qxx, qxv, qvv = qxx + cxx, qxv + cxv, qvv + cvv
         return a0, a1, change, (qxx, qxv, qvv)
 
@@ -379,16 +389,23 @@ class StateEstimator:
                     q[i][j] += self._step_scale * g[i] * g[j] * timing[i % 2][j % 2]
         return [kin.increments(a0, a1, self.dt) for a0, a1, _, _ in per], q
 
-    def _fit_step_scale(self, nis: float) -> None:
-        """Innovation-based fit of the step-noise scale: ``log scale`` moves by
-        ``step_adapt_rate * (NIS - 1)`` on each sample within STEP_SPAN of a current
-        change, so that the NIS there averages 1. The step's timing and shape within the
-        period (amplifier, coil, absorber) are the rig's, not known beforehand."""
-        rate = self.params.step_adapt_rate
-        if rate and self._since_step < STEP_SPAN:
+    def _fit_scales(self, nis: float) -> None:
+        """Innovation-based fit of the two noise terms whose size the samples do not
+        give: ``log scale`` moves by ``noise_fit_rate * (NIS - 1)``, the step scale on
+        each sample within STEP_SPAN of a current change (how the force steps within the
+        period is the rig's: amplifier, coil, absorber), the curvature scale on the
+        others (how rough the acceleration is between samples), so that the NIS of each
+        kind of sample averages 1."""
+        rate = self.params.noise_fit_rate
+        if not rate:
+            return
+        factor = math.exp(rate * (min(nis, NIS_CAP) - 1.0))
+        if self._since_step < STEP_SPAN:
             lo, hi = STEP_SCALE_LIMITS
-            self._step_scale = min(max(
-                self._step_scale * math.exp(rate * (min(nis, NIS_CAP) - 1.0)), lo), hi)
+            self._step_scale = min(max(self._step_scale * factor, lo), hi)
+        else:
+            lo, hi = CURVATURE_SCALE_LIMITS
+            self._curvature_scale = min(max(self._curvature_scale * factor, lo), hi)
 
     def _step_kinematic(self, readings: list[tuple[float | None, float | None]],
                         current: float) -> tuple[float, int]:
@@ -416,7 +433,7 @@ class StateEstimator:
                 variance, self.params.deflection_sd_floor ** 2)
             nu, s = kin.update(x, p, kin.DEFLECTION_ROW, value, r)
             nis, dof = nu * nu / s, 1
-            self._fit_step_scale(nis)
+            self._fit_scales(nis)
         # Washout xs = 0, xu = 0 (a prior on the motion, not a sensor: not in the NIS),
         # with r = q / w^4 for this period's acceleration variance q dt = Q_vv / dt, so
         # the crossover stays washout_hz whatever the period's process noise.

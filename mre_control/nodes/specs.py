@@ -402,8 +402,9 @@ _ESTIMATOR_FIELDS: dict[str, str] = {
     'acc_prior_sd': 'kinematic: sd of an acceleration whose sensor is lost [m/s^2].',
     'missing_limit': 'Rejected or missing samples in a row after which a channel is lost '
                      '(degraded, /diagnostics WARN) [-].',
-    'step_adapt_rate': 'kinematic: rate of the innovation-based fit of the force-step noise '
-                       '(after coil current changes) [-]; 0: the uniform-timing model as is.',
+    'noise_fit_rate': 'kinematic: rate of the innovation-based fit of the force-step noise '
+                      '(after coil current changes) and the curvature noise (elsewhere) '
+                      '[-]; 0: the derived terms as they are.',
 }
 _ESTIMATOR_READ_ONLY = {'model', 'bias_sd0', 'deflection_bias_sd0', 'position_sd0',
                         'velocity_sd0'}

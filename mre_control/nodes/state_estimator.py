@@ -289,7 +289,8 @@ class StateEstimatorNode(ControlPathNode):
                 'bias_s': e.bs if e is not None else 0.0,
                 'bias_u': e.bu if e is not None else 0.0,
                 'bias_deflection': self.core.x[6] if 'bd' in self.core.names else 0.0,
-                'step_scale': self.core.step_scale}
+                'step_scale': self.core.step_scale,
+                'curvature_scale': self.core.curvature_scale}
 
     def _level(self, values: dict[str, Any]) -> tuple[bytes, str]:
         from diagnostic_msgs.msg import DiagnosticStatus

@@ -143,7 +143,7 @@ def test_nis_in_band_with_force_steps_at_uniform_times():
     steps = _steps(rng, n, 25)
     acc, defl = _model_truth(n, rng, steps)
     raw = sense(acc[0], acc[1], defl, TYPICAL_NO_RANGE, DT, seed=11)
-    est = StateEstimator(EstimatorParams(step_adapt_rate=0.0), TYPICAL_NO_RANGE, DT)
+    est = StateEstimator(EstimatorParams(noise_fit_rate=0.0), TYPICAL_NO_RANGE, DT)
     nis, _ = _nis_of(est, raw, _currents(n, steps))
     lo, hi = nis_band(len(nis), 1)
     assert lo < nis.mean() < hi, (lo, nis.mean(), hi)
@@ -160,7 +160,7 @@ def test_the_step_noise_fit_takes_a_step_the_model_does_not_expect():
     acc, defl = _model_truth(n, rng, steps)
     raw = sense(acc[0], acc[1], defl, TYPICAL_NO_RANGE, DT, seed=12)
     currents = _currents(n, steps)
-    fixed, _ = _nis_of(StateEstimator(EstimatorParams(step_adapt_rate=0.0),
+    fixed, _ = _nis_of(StateEstimator(EstimatorParams(noise_fit_rate=0.0),
                                       TYPICAL_NO_RANGE, DT), raw, currents)
     est = StateEstimator(EstimatorParams(), TYPICAL_NO_RANGE, DT)
     fitted, _ = _nis_of(est, raw, currents)
@@ -169,6 +169,27 @@ def test_the_step_noise_fit_takes_a_step_the_model_does_not_expect():
     assert lo < fitted.mean() < hi, (lo, fitted.mean(), hi)
     # a start step leaves 3x (velocity) to 5x (position) the uniform model's variance
     assert est.step_scale > 2.0
+
+
+def test_the_curvature_fit_takes_a_rough_road():
+    # ISO 8608 class C (white road velocity): the tyre force, and so the unsprung
+    # acceleration, is rough between the samples, beyond what their curvature says. As
+    # derived the filter is overconfident there; the fit raises the curvature scale
+    # until the NIS is in band. Passive: no current changes, no force steps.
+    cfg = config_from_settings('iso_C', 'passive', duration=4.0)
+    cols = simulate(cfg, engine='native').columns
+    fits = {}
+    for rate in (0.0, EstimatorParams().noise_fit_rate):
+        est = StateEstimator(EstimatorParams(noise_fit_rate=rate), TYPICAL_NO_RANGE, cfg.dt)
+        truth = truth_signals(cols, cfg.plant)
+        raw = sense(truth['acc_s'], truth['acc_u'], truth['deflection'], TYPICAL_NO_RANGE,
+                    cfg.dt, seed=3)
+        fits[rate] = (_nis_of(est, raw)[0], est.curvature_scale)
+    (fixed, _), (fitted, scale) = fits[0.0], fits[EstimatorParams().noise_fit_rate]
+    lo, hi = nis_band(len(fitted), 1)
+    assert fixed.mean() > hi
+    assert lo < fitted.mean() < hi, (lo, fitted.mean(), hi)
+    assert scale > 1.5
 
 
 def test_realigned_delays_see_the_undelayed_samples():
