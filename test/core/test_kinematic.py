@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from mre_control.core import kinematic as kin
-from mre_control.core.estimator import kf_predict, kf_update
+from mre_control.core.kalman import kf_predict, kf_update
 
 DT = 1e-3
 
