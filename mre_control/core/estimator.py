@@ -9,8 +9,8 @@ Two process models (``EstimatorParams.model``):
     measurement. Needs no plant model; its process noise is what the trapezoid neglects
     (:mod:`mre_control.core.kinematic`): the sensor noise, the curvature of the
     acceleration and, in a period where the applied current changed, the absorber's
-    force step at an unknown time, whose scale is fitted online to the innovations that
-    follow current changes (``step_adapt_rate``). Each channel's known sample delay is
+    force step at an unknown time; the scales of the last two are fitted online to the
+    innovations (``noise_fit_rate``). Each channel's known sample delay is
     modelled: the filter runs ``lag`` samples behind (the largest delay of the suite) on
     channels realigned to a common time, and its output is that estimate carried
     forward to the present on the accelerations that have arrived since, the last one
@@ -62,10 +62,10 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from . import kinematic as kin
-from .absorber import hysteretic_stiffness
 from .errors import require, require_finite
-from .observer import ObserverParams, observer_init, observer_step
+from .observer import ObserverParams, observer_init
 from .params import PlantParams
+from .quarter_car_filter import QuarterCarModel
 from .sensors import CHANNELS, SensorSuite
 
 MODELS = ('kinematic', 'quarter_car')
@@ -78,6 +78,10 @@ NIS_CAP = 20.0
 8e-6): a saturated or glitched sample must not blow the scale up."""
 STEP_SCALE_LIMITS = (1e-3, 1e3)
 """Range of the fitted step-noise scale [-]."""
+CURVATURE_SCALE_LIMITS = (1.0, 1e3)
+"""Range of the fitted curvature-noise scale [-]: the curvature of the samples is what a
+smooth acceleration misses at least; the fit only adds what a rough one (a road's
+roughness through the tyre) does between the samples."""
 STATE_NAMES = {'kinematic': kin.STATE,
                'quarter_car': ('xs', 'vs', 'xu', 'vu', 'zr', 'bs', 'bu')}
 
@@ -114,9 +118,9 @@ class EstimatorParams:
         kinematic: sd of an acceleration whose sensor is lost [m/s²], in [1e-3, 1e3].
     missing_limit : int
         Rejected samples in a row after which a channel is flagged lost, in [1, 100000].
-    step_adapt_rate : float
-        kinematic: rate [-] of the innovation-based fit of the force-step noise (0: the
-        uniform-timing model as is), in [0, 1].
+    noise_fit_rate : float
+        kinematic: rate [-] of the innovation-based fit of the force-step and curvature
+        noise scales (0: the derived terms as they are), in [0, 1].
     """
 
     model: str = 'kinematic'
@@ -131,7 +135,7 @@ class EstimatorParams:
     road_rate_sd: float = 0.5
     acc_prior_sd: float = 20.0
     missing_limit: int = 20
-    step_adapt_rate: float = 0.06
+    noise_fit_rate: float = 0.06
 
     RANGES = {
         'washout_hz': (1e-4, 10.0), 'acc_sd_floor': (1e-6, 10.0),
@@ -139,7 +143,7 @@ class EstimatorParams:
         'deflection_bias_sd0': (0.0, 1e-2),
         'position_sd0': (1e-9, 1.0), 'velocity_sd0': (1e-9, 10.0),
         'model_acc_sd': (1e-6, 100.0), 'road_rate_sd': (1e-6, 100.0),
-        'acc_prior_sd': (1e-3, 1e3), 'step_adapt_rate': (0.0, 1.0),
+        'acc_prior_sd': (1e-3, 1e3), 'noise_fit_rate': (0.0, 1.0),
     }
 
     def __post_init__(self) -> None:
@@ -163,31 +167,6 @@ def nis_band(samples: int, dof_per_sample: float, level: float = 0.95) -> tuple[
     return float(chi2.ppf(tail, k) / samples), float(chi2.ppf(1.0 - tail, k) / samples)
 
 
-def kf_predict(x: np.ndarray, p: np.ndarray, f: np.ndarray, q: np.ndarray,
-               u: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Prediction ``x <- F x + u``, ``P <- F P F^T + Q``."""
-    return f @ x + u, f @ p @ f.T + q
-
-
-def kf_update(x: np.ndarray, p: np.ndarray, z: np.ndarray, h: np.ndarray,
-              r: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Measurement update (Joseph form, so P stays symmetric positive); returns
-    ``(x, P, nis)`` for measurement ``z = H x + v``, ``v ~ N(0, R)``."""
-    nu = z - h @ x
-    s = h @ p @ h.T + r
-    ph_t = p @ h.T
-    k = np.linalg.solve(s, ph_t.T).T
-    nis = float(nu @ np.linalg.solve(s, nu))
-    a = np.eye(x.shape[0]) - k @ h
-    return x + k @ nu, a @ p @ a.T + k @ r @ k.T, nis
-
-
-def _white_acc_q(sd: float, dt: float) -> np.ndarray:
-    """Position/velocity covariance [m², m²/s, m²/s²] of a white acceleration of sd
-    ``sd`` [m/s²] held over one period ``dt`` [s]."""
-    return sd * sd * np.array([[dt ** 4 / 4.0, dt ** 3 / 2.0], [dt ** 3 / 2.0, dt * dt]])
-
-
 class EstimatorOutput(NamedTuple):
     """One estimate: positions [m], velocities [m/s], biases [m/s²], NIS [-] and its
     degrees of freedom, and whether any channel is lost (degraded)."""
@@ -203,7 +182,7 @@ class EstimatorOutput(NamedTuple):
     degraded: bool
 
 
-class StateEstimator:
+class StateEstimator(QuarterCarModel):
     """The Kalman filter of the module doc, one sample at a time.
 
     Parameters
@@ -284,7 +263,8 @@ class StateEstimator:
             self._aligned_miss = [0, 0]
             self._stepped = False        # whether the previous period had a force step
             self._since_step = STEP_SPAN   # periods since the last current change
-            self._step_scale = 1.0         # fitted scale of the step noise
+            self._step_scale = 1.0         # fitted scales of the step and curvature noise
+            self._curvature_scale = 1.0
             self._now = [0.0] * len(var)
         else:
             self.x = np.zeros(len(var))
@@ -315,6 +295,11 @@ class StateEstimator:
     def step_scale(self) -> float:
         """The fitted scale of the force-step noise [-] (1: the uniform-timing model)."""
         return self._step_scale if self.params.model == 'kinematic' else 1.0
+
+    @property
+    def curvature_scale(self) -> float:
+        """The fitted scale of the curvature noise [-] (1: a smooth acceleration)."""
+        return self._curvature_scale if self.params.model == 'kinematic' else 1.0
 
     @property
     def lost(self) -> dict[str, bool]:
@@ -360,7 +345,7 @@ class StateEstimator:
         elif not (self._stepped or math.isnan(a_prev)):
             # (a second difference across a step would be the step, not curvature)
             d2 = math.sqrt(max((a1 - 2.0 * a0 + a_prev) ** 2 - 6.0 * var, 0.0))
-            cxx, cxv, cvv = kin.curvature_noise(d2, dt)
+            cxx, cxv, cvv = (self._curvature_scale * v for v in kin.curvature_noise(d2, dt))
             qxx, qxv, qvv = qxx + cxx, qxv + cxv, qvv + cvv
         return a0, a1, change, (qxx, qxv, qvv)
 
@@ -382,16 +367,23 @@ class StateEstimator:
                     q[i][j] += self._step_scale * g[i] * g[j] * timing[i % 2][j % 2]
         return [kin.increments(a0, a1, self.dt) for a0, a1, _, _ in per], q
 
-    def _fit_step_scale(self, nis: float) -> None:
-        """Innovation-based fit of the step-noise scale: ``log scale`` moves by
-        ``step_adapt_rate * (NIS - 1)`` on each sample within STEP_SPAN of a current
-        change, so that the NIS there averages 1. The step's timing and shape within the
-        period (amplifier, coil, absorber) are the rig's, not known beforehand."""
-        rate = self.params.step_adapt_rate
-        if rate and self._since_step < STEP_SPAN:
+    def _fit_scales(self, nis: float) -> None:
+        """Innovation-based fit of the two noise terms whose size the samples do not
+        give: ``log scale`` moves by ``noise_fit_rate * (NIS - 1)``, the step scale on
+        each sample within STEP_SPAN of a current change (how the force steps within the
+        period is the rig's: amplifier, coil, absorber), the curvature scale on the
+        others (how rough the acceleration is between samples), so that the NIS of each
+        kind of sample averages 1."""
+        rate = self.params.noise_fit_rate
+        if not rate:
+            return
+        factor = math.exp(rate * (min(nis, NIS_CAP) - 1.0))
+        if self._since_step < STEP_SPAN:
             lo, hi = STEP_SCALE_LIMITS
-            self._step_scale = min(max(
-                self._step_scale * math.exp(rate * (min(nis, NIS_CAP) - 1.0)), lo), hi)
+            self._step_scale = min(max(self._step_scale * factor, lo), hi)
+        else:
+            lo, hi = CURVATURE_SCALE_LIMITS
+            self._curvature_scale = min(max(self._curvature_scale * factor, lo), hi)
 
     def _step_kinematic(self, readings: list[tuple[float | None, float | None]],
                         current: float) -> tuple[float, int]:
@@ -419,7 +411,7 @@ class StateEstimator:
                 variance, self.params.deflection_sd_floor ** 2)
             nu, s = kin.update(x, p, kin.DEFLECTION_ROW, value, r)
             nis, dof = nu * nu / s, 1
-            self._fit_step_scale(nis)
+            self._fit_scales(nis)
         # Washout xs = 0, xu = 0 (a prior on the motion, not a sensor: not in the NIS),
         # with r = q / w^4 for this period's acceleration variance q dt = Q_vv / dt, so
         # the crossover stays washout_hz whatever the period's process noise.
@@ -450,77 +442,6 @@ class StateEstimator:
                 a0 = a1
             out[ix], out[iv] = pos, vel
         return out
-
-    # -- the quarter-car model ---------------------------------------------------------
-    def _measure(self, x, p, h, z, r):
-        """Update with the sensor rows (their NIS is returned, NaN if none), then with
-        the washout pseudo-measurements xs = 0, xu = 0 (not part of the NIS: they are a
-        prior on the motion, not a sensor)."""
-        n = x.shape[0]
-        nis = math.nan
-        if z:
-            x, p, nis = kf_update(x, p, np.array(z), np.array(h, dtype=float), np.diag(r))
-        pseudo = np.zeros((2, n))
-        pseudo[0, 0] = pseudo[1, 2] = 1.0
-        x, p, _ = kf_update(x, p, np.zeros(2), pseudo, np.diag(self._r_pos))
-        return x, p, nis, len(z)
-
-    def _quarter_car_matrices(self, current: float):
-        """Continuous ``A`` of (xs, vs, xu, vu, zr, bs, bu) and the rows of the two
-        accelerations, at coil current [A]; Phi enters through ``g``."""
-        nm = self.nominal
-        k0, c0, alpha, *_ = nm.coefficients(current)
-        k = nm.ks + alpha * k0
-        c = nm.cs + c0
-        acc_s = np.array([-k, -c, k, c, 0.0, 0.0, 0.0]) / nm.ms
-        acc_u = np.array([k, c, -k - nm.kt, -c, nm.kt, 0.0, 0.0]) / nm.mu
-        a = np.zeros((7, 7))
-        a[0, 1] = a[2, 3] = 1.0
-        a[1], a[3] = acc_s, acc_u
-        g = np.array([0.0, -1.0 / nm.ms, 0.0, 1.0 / nm.mu, 0.0, 0.0, 0.0])
-        return a, g, acc_s, acc_u
-
-    def _step_quarter_car(self, good, raw, dt, current):
-        op, x, p = self.params, self.x, self.p
-        a, g, row_s, row_u = self._quarter_car_matrices(current)
-        ah = a * dt
-        # exp(A dt) and its integral to 4th order (the fastest mode: |lambda dt| < 0.2
-        # at 1 kHz with Table 1, where the truncation error is < 1e-4).
-        ah2 = ah @ ah
-        f = np.eye(7) + ah + ah2 / 2.0 + ah2 @ ah / 6.0 + ah2 @ ah2 / 24.0
-        gamma = dt * (np.eye(7) + ah / 2.0 + ah2 / 6.0 + ah2 @ ah / 24.0)
-        q = np.zeros((7, 7))
-        white = _white_acc_q(op.model_acc_sd, dt)
-        q[0:2, 0:2] = white
-        q[2:4, 2:4] = white
-        q[4, 4] = (op.road_rate_sd * dt) ** 2
-        q[5, 5] = self.suite.acc_s.bias_drift ** 2 * dt
-        q[6, 6] = self.suite.acc_u.bias_drift ** 2 * dt
-        if not self._first:
-            x, p = kf_predict(x, p, f, q, gamma @ g * self._phi)
-        h, z, r = [], [], []
-        for ok, row, col, bias_col, var in ((good[0], row_s, 1, 5, self._var_s),
-                                            (good[1], row_u, 3, 6, self._var_u)):
-            if ok:
-                hr = row.copy()
-                hr[bias_col] = 1.0
-                h.append(hr)
-                z.append(raw[col // 2] - g[col] * self._phi)
-                r.append(var)
-        if good[2]:
-            h.append([1.0, 0, -1.0, 0, 0, 0, 0])
-            z.append(raw[2])
-            r.append(self._r_defl)
-        x, p, nis, dof = self._measure(x, p, h, z, r)
-        # Phi for the next period: Bouc–Wen over the estimated deflection path.
-        xd, vd = x[0] - x[2], x[1] - x[3]
-        if self._first:
-            self._obs = observer_init(self._obs_params, xd, vd, 0.0)
-        else:
-            self._obs, _ = observer_step(self._obs, xd, vd, 0.0, current, dt,
-                                         self._obs_params, self.nominal)
-        self._phi = hysteretic_stiffness(current, self.nominal) * self._obs.estimate
-        return x, p, nis, dof
 
     # -- public step ---------------------------------------------------------------------
     def update(self, acc_s: float | None, acc_u: float | None, deflection: float | None,
