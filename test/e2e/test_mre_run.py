@@ -145,6 +145,23 @@ def _wait_pinned_as_planned(out, timeout: float = 30.0):
             time.sleep(0.2)
 
 
+def _mre_param_here(*args: str) -> subprocess.CompletedProcess:
+    """``mre param ARGS`` in this process: its exit code, stdout and stderr (captured in
+    files: rclpy's EventsExecutor enables faulthandler on sys.stderr, which needs a
+    file descriptor)."""
+    import contextlib
+    import tempfile
+
+    from mre_control.cli import main
+    with tempfile.TemporaryFile('w+') as out, tempfile.TemporaryFile('w+') as err:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            rc = main(['param', *args])
+        out.seek(0)
+        err.seek(0)
+        return subprocess.CompletedProcess(['mre', 'param', *args], rc, out.read(),
+                                           err.read())
+
+
 def _wait_for_parameter_services(client, name: str, timeout: float = 30.0):
     from rclpy.parameter_client import AsyncParameterClient
     pc = AsyncParameterClient(client.node, name)
@@ -176,14 +193,15 @@ def test_live_parameters_from_another_process_and_ctrl_c(start_mre, ros_client, 
     assert ros_client.call(pc.set_parameters(
         [Parameter('strategy', value='skyhook')])).results[0].successful
 
-    # `mre param`, as `ros2 param` would be used
-    def mre_param(*args):
-        import sys
-        return subprocess.run([sys.executable, '-m', 'mre_control.cli', 'param', *args],
-                              env=ros_env, text=True, capture_output=True, timeout=60)
-
-    r = mre_param('set', '/switching_controller', 'k_sliding', '6.0')
+    # `mre param`, as `ros2 param` would be used: once as a process, then in this one
+    # (each call has a Context and a DDS participant of its own either way; a process
+    # would add a Python start-up and the imports, while the suite runs at 1 kHz)
+    import sys
+    r = subprocess.run([sys.executable, '-m', 'mre_control.cli', 'param', 'set',
+                        '/switching_controller', 'k_sliding', '6.0'], env=ros_env, text=True,
+                       capture_output=True, timeout=60)
     assert r.returncode == 0 and r.stdout.strip() == 'Set parameter successful', r.stderr
+    mre_param = _mre_param_here
     r = mre_param('get', 'switching_controller', 'k_sliding')
     assert r.stdout.strip() == 'Double value is: 6.0', r.stderr
     r = mre_param('set', 'switching_controller', 'passive_current', '9.0')
