@@ -10,6 +10,7 @@ channel delays and the deflection zero error are not modelled.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -27,6 +28,8 @@ def _white_acc_q(sd: float, dt: float) -> np.ndarray:
 class QuarterCarModel:
     """The quarter-car steps, mixed into StateEstimator (its settings, nominal plant,
     observer memory and washout variances are the estimator's)."""
+
+    nominal: Any        # the estimator's attributes these steps use (PlantParams)
 
     def _measure(self, x, p, h, z, r):
         """Update with the sensor rows (their NIS is returned, NaN if none), then with
