@@ -30,7 +30,7 @@ import tempfile
 import time
 from typing import Any, Callable, Iterable, Mapping, Sequence, TypeVar
 
-from mre_control.ros.cpus import AUTO, CPUS_ENV, each_thread, resolve_plan
+from mre_control.ros.cpus import AUTO, CPUS_ENV, DEFAULT_RT_PRIORITY, each_thread, resolve_plan
 from mre_control.runtime.domain import local_dds_env
 from mre_control.runtime.suite import (
     LAYOUT_LABELS,
@@ -45,8 +45,9 @@ EXECUTORS = ('events', 'single')
 """``MRE_EXECUTOR`` values the nodes accept (mre_control.ros.process.EXECUTORS)."""
 GOAL_RATE = 1000.0
 """The rate the real-time goals are stated at [Hz]."""
-RT_PRIORITY = 50
-"""SCHED_FIFO priority of the matrix's real-time rows."""
+RT_PRIORITY = DEFAULT_RT_PRIORITY
+"""SCHED_FIFO priority of the matrix's rows: ``mre run``'s default (as ros2_control's
+controller_manager). The rows marked ``normal`` run with ``MRE_RT_PRIORITY=0``."""
 SAMPLE_PERIOD = 0.2
 """Seconds between psutil samples of a run's process tree."""
 MONITOR = 'monitor'
@@ -70,8 +71,9 @@ class SuiteConfig:
     single_process: bool = False
     executor: str = 'events'
     record: bool = True
-    rt_priority: int = 0
-    """``MRE_RT_PRIORITY`` of the run (SCHED_FIFO for the control path); 0: normal."""
+    rt_priority: int = DEFAULT_RT_PRIORITY
+    """``MRE_RT_PRIORITY`` of the run (SCHED_FIFO for the control path): the default of
+    ``mre run`` unless named; 0: normal scheduling (the key says ``normal``)."""
     transport: str = ''
     """``MRE_TRANSPORT`` of the run (rclpy or native); empty: the default (native
     where built)."""
@@ -94,9 +96,16 @@ class SuiteConfig:
         cpus = ' unpinned' if self.cpus == 'none' else f' cpus {self.cpus}' if self.cpus else ''
         return (f'{self.rate_hz:g} Hz {layout} {self.executor}'
                 f'{"" if self.record else " no-record"}'
-                f'{f" rt{self.rt_priority}" if self.rt_priority else ""}'
+                f'{self._scheduling}'
                 f'{f" {self.transport}" if self.transport else ""}'
                 f'{cpus}')
+
+    @property
+    def _scheduling(self) -> str:
+        """The key's scheduling part: nothing for the default, ``normal`` or ``rtN``."""
+        if self.rt_priority == DEFAULT_RT_PRIORITY:
+            return ''
+        return ' normal' if self.rt_priority == 0 else f' rt{self.rt_priority}'
 
     @property
     def slug(self) -> str:
@@ -120,28 +129,27 @@ class SuiteConfig:
 
 def matrix(rates: Sequence[float] = RATES, executors: Sequence[str] = EXECUTORS,
            transports: Sequence[str] = ()) -> list[SuiteConfig]:
-    """Every rate x {multi-process, single-process} x executor, recording on; plus the
-    recorder's overhead: the same without recording at :data:`GOAL_RATE` (events); and
-    each of ``transports`` named explicitly at :data:`GOAL_RATE` (events, recording on
-    and off), to compare with the default; and the two-process layout (``split``) at
-    :data:`GOAL_RATE`, with and without real-time priority; and both layouts without the
-    default's CPU plan (``--cpus none``)."""
+    """Every rate x {multi-process, single-process} x executor, recording on, under the
+    default scheduling (SCHED_FIFO where permitted); plus at :data:`GOAL_RATE` (events):
+    the recorder's overhead (the same without recording); each of ``transports`` named
+    explicitly (recording on and off), to compare with the default; the two-process
+    layout (``split``); and normal scheduling (``MRE_RT_PRIORITY=0``) for the three
+    layouts, where the CPU plan matters, with the default plan (``auto`` pins the loop
+    to one CPU) and without (``--cpus none``)."""
     configs = [SuiteConfig(float(r), sp, ex) for r in rates for sp in (False, True)
                for ex in executors]
     if any(float(r) == GOAL_RATE for r in rates):
         configs += [SuiteConfig(GOAL_RATE, sp, 'events', record=rec, transport=t)
                     for t in transports for rec in (True, False)
                     for sp in (False, True)]
-    if any(float(r) == GOAL_RATE for r in rates):
         configs += [SuiteConfig(GOAL_RATE, sp, 'events', record=False) for sp in (False, True)]
-        # real-time scheduling of the control path (MRE_RT_PRIORITY; needs the privilege)
-        configs += [SuiteConfig(GOAL_RATE, sp, 'events', rt_priority=RT_PRIORITY)
-                    for sp in (False, True)]
         # the loop over two processes (mre run --layout split)
-        configs += [SuiteConfig(GOAL_RATE, split=True, rt_priority=rt)
-                    for rt in (0, RT_PRIORITY)]
-        # the default's CPU plan against none (auto pins the loop to one CPU)
-        configs += [SuiteConfig(GOAL_RATE, split=sp, cpus='none') for sp in (False, True)]
+        configs += [SuiteConfig(GOAL_RATE, split=True)]
+        # normal scheduling (MRE_RT_PRIORITY=0), with the default CPU plan and without
+        configs += [SuiteConfig(GOAL_RATE, sp, 'events', rt_priority=0) for sp in (False, True)]
+        configs += [SuiteConfig(GOAL_RATE, split=True, rt_priority=0)]
+        configs += [SuiteConfig(GOAL_RATE, split=sp, cpus='none', rt_priority=0)
+                    for sp in (False, True)]
     return configs
 
 
@@ -179,7 +187,8 @@ def comparison_transports() -> tuple[str, ...]:
 
 
 def suite_env(executor: str = 'events', base: Mapping[str, str] | None = None,
-              rt_priority: int = 0, transport: str = '') -> dict[str, str]:
+              rt_priority: int = DEFAULT_RT_PRIORITY, transport: str = ''
+              ) -> dict[str, str]:
     """Environment of a run: ``MRE_EXECUTOR``, ``MRE_RT_PRIORITY``, ``MRE_TRANSPORT``,
     localhost discovery, a private domain id (kept if already set)."""
     env = dict(os.environ if base is None else base)
@@ -474,8 +483,8 @@ def run_figures(doc: Mapping[str, Any], procs: Mapping[str, Mapping[str, Any]],
         return sum(vals) if vals else None
 
     lost_known = [v for v in lost.values() if v is not None]
-    trips = {name: int(_num(v.get('watchdog_trips')) or 0)
-             for name, v in suite.get('diagnostics', {}).items() if 'watchdog_trips' in v}
+    # run.json's count: the trip a finished run ends on (the plant stopped) left out
+    trips = {name: int(n) for name, n in suite.get('watchdog_trips', {}).items()}
     return {
         'watchdog_trips': sum(trips.values()) if trips else None,
         'watchdog_trips_by_node': trips,
@@ -661,9 +670,9 @@ GOALS = (
 """The real-time goals at 1000 Hz, real time, recording on (the default executor)."""
 
 
-ALSO_FOR = (SuiteConfig(rt_priority=RT_PRIORITY), SuiteConfig(split=True),
-            SuiteConfig(split=True, rt_priority=RT_PRIORITY), SuiteConfig(cpus='none'),
-            SuiteConfig(single_process=True, rt_priority=RT_PRIORITY))
+ALSO_FOR = (SuiteConfig(rt_priority=0), SuiteConfig(split=True),
+            SuiteConfig(split=True, rt_priority=0), SuiteConfig(cpus='none', rt_priority=0),
+            SuiteConfig(single_process=True, rt_priority=0))
 """Where the goals are evaluated too, beside the default (the goals are stated for the
 default layout and scheduling): its layout or process layout's goals (multi-process:
 the first four; single-process: the last) for each of these configurations."""

@@ -860,6 +860,7 @@ def _run(args: argparse.Namespace, layout: str, cpus: CpuPlan | None, lease: Dom
         'params': layering,
         'complete_samples': complete, **summary,
         'watchdog_trips': watchdog_trips(diagnostics),
+        'watchdog_at_end': watchdog_at_end(diagnostics),
         'diagnostics': diagnostics,
     }
     try:
@@ -970,15 +971,28 @@ def _disk_full_reported(diagnostics: Mapping[str, Any]) -> str | None:
 
 
 def watchdog_trips(diagnostics: Mapping[str, Mapping[str, Any]]) -> dict[str, int]:
-    """Watchdog trips per node, from each node's last /diagnostics (``watchdog_trips``)."""
+    """Watchdog trips per node during the run, from each node's last /diagnostics
+    (``watchdog_trips``), without the trip the run ends on: one still open at the end
+    that began when no state arrived either (``tripped_without_state``: the plant has
+    finished and stopped publishing, so the driver commands its fail-safe current, as it
+    must; :func:`watchdog_at_end` says which nodes did)."""
     out = {}
+    ended = watchdog_at_end(diagnostics)
     for name, values in diagnostics.items():
         if 'watchdog_trips' in values:
             try:
-                out[name] = int(values['watchdog_trips'])
+                out[name] = int(values['watchdog_trips']) - (name in ended)
             except (TypeError, ValueError):
                 pass
     return out
+
+
+def watchdog_at_end(diagnostics: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """The nodes whose watchdog was open at the end with no state coming either: the
+    loop had stopped (``tripped_without_state`` on the last /diagnostics)."""
+    return sorted(name for name, values in diagnostics.items()
+                  if str(values.get('tripped_without_state', '')).lower() == 'true'
+                  and 'watchdog_trips' in values)
 
 
 def _intake(monitor: Any) -> tuple[int, int]:

@@ -62,6 +62,10 @@ _STAMP = struct.Struct('<iI')
 GAP_TOPICS = [t for t in suite.TOPICS if t != suite.DIAGNOSTICS]
 """Fixed-rate stamped topics whose stamp gaps count as missing samples by default."""
 COMMAND_TOPICS = (suite.FORCE, suite.CURRENT, suite.CONTROLLER_STATE)
+MAX_BAG_DURATION = 300.0
+"""Default split [s]: a file per 5 minutes of recording (about 200 MB at the suite's 1 kHz).
+The MCAP writer keeps every closed chunk's index until its file closes, and that grew a
+single-file recording by 3.5 MB/hour (docs/benchmarks.md, "Long runs")."""
 """The suite's topics published with :func:`command_qos` (``MRE_COMMAND_RELIABILITY``)."""
 
 
@@ -259,8 +263,10 @@ class BagRecorder(ControlPathNode):
              '[s]: the most a SIGKILL can lose (0: only by size).', (0.0, 3600.0)),
             ('max_bag_size', 0, 'Split the bag before a file exceeds this [bytes]; 0: '
              'never.', (0, 1 << 62)),
-            ('max_bag_duration', 0.0, 'Split the bag when a file spans more than this '
-             '[s]; 0: never.', (0.0, 1e9)),
+            ('max_bag_duration', MAX_BAG_DURATION, 'Split the bag when a file spans '
+             'more than this [s]; 0: never. Each closed file frees its MCAP index (about '
+             '1 kB a chunk, a chunk a second), which keeps the recorder\'s memory flat on '
+             'long runs; shorter runs stay one file.', (0.0, 1e9)),
             ('fsync', False, 'fsync every written chunk (survives power loss).'),
             ('custom_data', Parameter.Type.STRING_ARRAY, 'key=value entries for '
              'metadata.yaml custom_data.'),

@@ -25,8 +25,11 @@ publishes ``failsafe_current`` at every check until commands return, stamped wit
 newest state sample the driver has seen (the plant applies a current only for a sample
 it has published: one stamped with the driver's clock would be ahead of the plant's
 newest sample and refused as stale), and /diagnostics goes WARN (``watchdog_trips``:
-trips so far; ``mre run`` puts them in run.json, ``suite.watchdog_trips``). A trip is
-logged once, at WARN, with the count so far, at most every WATCHDOG_LOG_PERIOD.
+trips so far; ``tripped_without_state``: the open trip began with no state arriving
+either, i.e. the plant stopped publishing, as at the end of a finite run). ``mre run``
+puts the trips in run.json, ``suite.watchdog_trips``, without the one a finished run
+ends on. A trip is logged once, at WARN, with the count so far, at most every
+WATCHDOG_LOG_PERIOD.
 It is armed by the first valid force command, so a loop that has not started yet (the
 plant waiting for its subscribers, the passive strategy's initial current) is left
 alone. In lockstep it is off: the plant waits for each current by design, and its
@@ -99,6 +102,8 @@ class CurrentDriverNode(ControlPathNode):
         self.matcher = StampMatcher()
         self.last_current: float | None = None
         self.newest_state: int | None = None     # stamp of the newest state sample [ns]
+        self._newest_state_at: int | None = None  # when it came [ns, node clock]
+        self._trip_without_state = False          # the open trip began with no state either
         self._newest_xv: tuple[float, float] | None = None   # its deflection, rate
         self.guard: CurrentGuard | None = None    # made at the first sample (I_{-1})
         self._stopped = False
@@ -164,6 +169,10 @@ class CurrentDriverNode(ControlPathNode):
         if current is None:
             return
         if not was:
+            # no state either: the plant has stopped publishing (a finished run) or stalls
+            came = self._newest_state_at
+            self._trip_without_state = (
+                came is None or t - came > guard.params.watchdog_timeout * 1e9)
             self.stats.count('watchdog_trips')
             trips = self.stats.totals['watchdog_trips']
             # once per trip, at most once per WATCHDOG_LOG_PERIOD, with the count: a
@@ -230,6 +239,7 @@ class CurrentDriverNode(ControlPathNode):
 
     def _extra(self) -> dict[str, Any]:
         return {**self.inputs.extra(), 'tripped': self.tripped,
+                'tripped_without_state': self.tripped and self._trip_without_state,
                 'watchdog': self.guard.trips if self.guard else 0,
                 'unmatched': self.matcher.unmatched,
                 'current_a': self.last_current if self.last_current is not None else 0.0}
@@ -256,6 +266,9 @@ class CurrentDriverNode(ControlPathNode):
         xv = (sample[0] - sample[2], sample[1] - sample[3])
         if self.newest_state is None or stamp > self.newest_state:
             self.newest_state, self._newest_xv = stamp, xv
+        if not self.lockstep:
+            self._newest_state_at = now_ns(self)
+            self._trip_without_state = False       # the state is back, the commands not
         if self.guard is None:      # I_{-1}: what the plant holds at the start
             self.guard = CurrentGuard(self.settings.guard, sample[5], self._now(stamp))
             self.last_current = self.guard.current

@@ -16,6 +16,7 @@ end = sensor sample stamp -> current applied in the plant:
 """
 from __future__ import annotations
 
+import errno
 import os
 import sys
 import threading
@@ -169,20 +170,41 @@ def rt_permitted(prio: int) -> str | None:
     return None
 
 
-_MCL_CURRENT, _MCL_FUTURE = 1, 2
+_MCL_CURRENT, _MCL_FUTURE, _MCL_ONFAULT = 1, 2, 4
+LOCK_ENV = 'MRE_MLOCK'
+"""How the loop's processes lock their memory: ``onfault`` (the default), ``all``
+(ros2_control's ``MCL_CURRENT | MCL_FUTURE``) or ``none``."""
+LOCK_MODES = {'onfault': _MCL_CURRENT | _MCL_FUTURE | _MCL_ONFAULT,
+              'all': _MCL_CURRENT | _MCL_FUTURE, 'none': 0}
 
 
-def lock_memory() -> bool:
-    """``mlockall(MCL_CURRENT | MCL_FUTURE)``: the loop's pages stay in RAM (a page
-    fault on a paged-out page is a stall no priority prevents), as ros2_control's
-    ``lock_memory``; False, with one warning, where not permitted (RLIMIT_MEMLOCK,
-    CAP_IPC_LOCK)."""
+def lock_memory(mode: str | None = None) -> bool:
+    """``mlockall``: the loop's pages stay in RAM (a page fault on a paged-out page is a
+    stall no priority prevents), as ros2_control's ``lock_memory``; False, with one
+    warning, where not permitted (RLIMIT_MEMLOCK, CAP_IPC_LOCK).
+
+    ``mode`` (default ``$MRE_MLOCK``, else ``onfault``): ``onfault`` adds MCL_ONFAULT
+    (Linux 4.4), so a page is locked when first touched instead of every mapping being
+    made resident at once: with ``all``, each loop process went from about 75 to 313 MB
+    (every thread's 8 MB stack and malloc arena populated; docs/reliability.md), for the
+    same loop timing. Where the kernel refuses MCL_ONFAULT, ``all``."""
     import ctypes
+    mode = (mode if mode is not None else os.environ.get(LOCK_ENV, '')).strip() or 'onfault'
+    if mode not in LOCK_MODES:
+        print(f'warning: {LOCK_ENV}={mode!r} is not one of {", ".join(LOCK_MODES)}; '
+              'memory not locked', file=sys.stderr)
+        return False
+    if not LOCK_MODES[mode]:
+        return False
     try:
         libc = ctypes.CDLL(None, use_errno=True)
-        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) == 0:
+        if libc.mlockall(LOCK_MODES[mode]) == 0:
             return True
         err = ctypes.get_errno()
+        if mode == 'onfault' and err == errno.EINVAL:     # a kernel before 4.4
+            if libc.mlockall(LOCK_MODES['all']) == 0:
+                return True
+            err = ctypes.get_errno()
     except (OSError, AttributeError) as exc:
         err, text = 0, str(exc)
     else:

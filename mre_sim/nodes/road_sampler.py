@@ -39,34 +39,39 @@ class RoadSampler:
         self.h = dt / self.m2
         self.block = int(steps) if steps > 0 else int(block)
         self._start = -1
-        self._values: list[float] = []
-        self._velocity: list[float] = []
+        # numpy, not lists: 8 bytes a value instead of a float object and its pointer
+        # (a 30-minute run's road took the plant to 348 MB as lists)
+        self._values = np.empty(0)
+        self._velocity = np.empty(0)
 
     def _load(self, k: int) -> None:
         start = (k // self.block) * self.block
         count = self.block * self.m2 + 1
-        self._values = displacement_on_grid(self.road, self.h, start * self.m2,
-                                            count).tolist()
+        self._values = displacement_on_grid(self.road, self.h, start * self.m2, count)
         # The velocity only goes into the state message (zr_dot), not into the dynamics.
         t = (start * self.m2 + np.arange(0, count, self.m2)) * self.h
-        self._velocity = self.road.velocity(t).tolist()
+        self._velocity = np.asarray(self.road.velocity(t), float)
         self._start = start
+
+    def _offset(self, k: int) -> int:
+        """Index of step k's first node in the loaded block (loading it if needed)."""
+        if not (self._start <= k < self._start + self.block) or self._start < 0:
+            self._load(k)
+        return (k - self._start) * self.m2
 
     def nodes(self, k: int) -> list[float]:
         """Road [m] at ``(2 m k + j) * dt / (2 m)`` for ``j = 0 .. 2 m``."""
-        if not (self._start <= k < self._start + self.block) or self._start < 0:
-            self._load(k)
-        j = (k - self._start) * self.m2
-        return self._values[j:j + self.m2 + 1]
+        j = self._offset(k)
+        return self._values[j:j + self.m2 + 1].tolist()
 
     def displacement(self, k: int) -> float:
         """Road displacement [m] at sample k."""
-        return self.nodes(k)[0]
+        return float(self._values[self._offset(k)])
 
     def velocity(self, k: int) -> float:
         """Road velocity [m/s] at sample k."""
-        self.nodes(k)
-        return self._velocity[k - self._start]
+        self._offset(k)
+        return float(self._velocity[k - self._start])
 
 
 def _coerce(text: str):

@@ -42,6 +42,9 @@ def test_records_what_a_publisher_sent(ros_context, executor, helpers, tmp_path)
     executor.add_node(talker)
     rec = _recorder(ros_context, tmp_path / 'bag', regex=['^/t/'], diagnostics_period=0.2)
     executor.add_node(rec)
+    # split by default: each closed file frees its MCAP index (flat memory on long runs)
+    from mre_control.nodes.bag_recorder import MAX_BAG_DURATION
+    assert rec.writer.max_bag_duration_ns == int(MAX_BAG_DURATION * 1e9) > 0
     assert helpers.spin_until(executor, lambda: len(rec.topics) == 2 and all(
         p.get_subscription_count() for p in (reliable, best)), 10)
     helpers.spin_for(executor, 0.5)   # reliable endpoints finish matching

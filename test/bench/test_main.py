@@ -75,21 +75,27 @@ def test_the_default_bench_compares_rclpy_when_native_is_the_default(monkeypatch
 def test_matrix_covers_rates_layouts_executors_and_the_recorder():
     configs = bs.matrix()
     keys = [c.key for c in configs]
-    assert len(keys) == len(set(keys)) == 3 * 2 * 2 + 2 + 2 + 2 + 2
-    rt = [c for c in configs if c.rt_priority]
-    assert {(c.rate_hz, c.single_process, c.split, c.record) for c in rt} == {
-        (1000.0, False, False, True), (1000.0, True, False, True), (1000.0, False, True, True)}
+    assert len(keys) == len(set(keys)) == 3 * 2 * 2 + 2 + 1 + 3 + 2
+    normal = [c for c in configs if c.rt_priority == 0]      # against the default FIFO
+    assert {(c.rate_hz, c.single_process, c.split, c.record, c.cpus) for c in normal} == {
+        (1000.0, False, False, True, ''), (1000.0, True, False, True, ''),
+        (1000.0, False, True, True, ''), (1000.0, False, False, True, 'none'),
+        (1000.0, False, True, True, 'none')}
+    assert all(c.rt_priority == bs.DEFAULT_RT_PRIORITY == 50 for c in configs
+               if c not in normal)
     split = [c for c in configs if c.split and not c.cpus]
-    assert sorted(c.key for c in split) == ['1000 Hz split events', '1000 Hz split events rt50']
+    assert sorted(c.key for c in split) == ['1000 Hz split events',
+                                            '1000 Hz split events normal']
     unpinned = [c for c in configs if c.cpus == 'none']      # against --cpus auto
-    assert sorted(c.key for c in unpinned) == ['1000 Hz multi-process events unpinned',
-                                               '1000 Hz split events unpinned']
+    assert sorted(c.key for c in unpinned) == ['1000 Hz multi-process events normal unpinned',
+                                               '1000 Hz split events normal unpinned']
     assert unpinned[0].run_args('OUT', 5.0)[-2:] == ['--cpus', 'none']
     assert '--cpus' not in bs.SuiteConfig().run_args('OUT', 5.0)
     assert 'MRE_CPUS' not in bs.suite_env('events', {'MRE_CPUS': '0/1'})
     assert split[0].run_args('OUT', 5.0)[-2:] == ['--layout', 'split']
-    assert bs.suite_env('events', {}, rt[0].rt_priority)['MRE_RT_PRIORITY'] == '50'
-    assert bs.suite_env('events', {})['MRE_RT_PRIORITY'] == '0'
+    assert bs.suite_env('events', {}, normal[0].rt_priority)['MRE_RT_PRIORITY'] == '0'
+    assert bs.suite_env('events', {})['MRE_RT_PRIORITY'] == '50'     # mre run's default
+    assert bs.SuiteConfig(rt_priority=20).key == '1000 Hz multi-process events rt20'
     assert {c.rate_hz for c in configs} == {500.0, 1000.0, 2000.0}
     assert {c.executor for c in configs} == {'events', 'single'}
     no_record = [c for c in configs if not c.record]
@@ -223,11 +229,11 @@ def test_goals_are_met_not_met_or_not_measured():
                                            '1000 Hz single-process events'}
 
 
-def test_the_goals_are_also_evaluated_for_rt_and_the_split_layout_where_measured():
+def test_the_goals_are_also_evaluated_for_normal_scheduling_and_split_where_measured():
     def s(v):
         return {'median': v, 'min': v, 'max': v, 'n': 1}
-    split_rt = bs.SuiteConfig(split=True, rt_priority=bs.RT_PRIORITY).key
-    single_rt = bs.SuiteConfig(single_process=True, rt_priority=bs.RT_PRIORITY).key
+    split_rt = bs.SuiteConfig(split=True, rt_priority=0).key
+    single_rt = bs.SuiteConfig(single_process=True, rt_priority=0).key
     summary = {split_rt: {'runs': 1, 'failed': 0, 'figures': {
                    'latency_ms.p99': s(0.8), 'missed_late_pct': s(0.2),
                    'lost_max_pct': s(0.0), 'cpu_loop_total_pct': s(80)}},
@@ -500,12 +506,12 @@ def test_the_sampler_runs_off_the_loops_cpu_and_comes_back(monkeypatch):
     import sys
     import time
     monkeypatch.setattr(os, 'sched_getaffinity', lambda pid: {0, 1})
-    assert bs.sampler_cpus(bs.SuiteConfig()) == {0}
-    assert bs.sampler_cpus(bs.SuiteConfig(split=True)) == {0}
-    assert bs.sampler_cpus(bs.SuiteConfig(cpus='none')) == frozenset()
-    assert bs.sampler_cpus(bs.SuiteConfig(rt_priority=50)) == frozenset()
-    assert bs.sampler_cpus(bs.SuiteConfig(single_process=True)) == frozenset()
-    assert bs.sampler_cpus(bs.SuiteConfig(2000.0)) == frozenset()
+    assert bs.sampler_cpus(bs.SuiteConfig(rt_priority=0)) == {0}
+    assert bs.sampler_cpus(bs.SuiteConfig(split=True, rt_priority=0)) == {0}
+    assert bs.sampler_cpus(bs.SuiteConfig(cpus='none', rt_priority=0)) == frozenset()
+    assert bs.sampler_cpus(bs.SuiteConfig()) == frozenset()      # FIFO: auto pins nothing
+    assert bs.sampler_cpus(bs.SuiteConfig(single_process=True, rt_priority=0)) == frozenset()
+    assert bs.sampler_cpus(bs.SuiteConfig(2000.0, rt_priority=0)) == frozenset()
     monkeypatch.undo()
     home = os.sched_getaffinity(0)
     target = frozenset({min(home)})

@@ -185,3 +185,20 @@ def test_a_run_longer_than_the_read_back_limit_keeps_to_the_running_metrics(
     assert set(running) < set(full)            # the comfort and spectral ones left out
     for key in running:
         assert running[key] == pytest.approx(full[key], rel=1e-9, nan_ok=True), key
+
+
+def test_the_trip_a_finished_run_ends_on_is_not_counted_as_a_trip():
+    """The plant finishes and stops publishing: the driver trips and commands its
+    fail-safe current (as it must), with no state coming either. run.json's
+    watchdog_trips leaves that one out and names the node in watchdog_at_end; a trip
+    while the state still came (the controller went quiet) stays counted."""
+    from mre_control.cli.run import watchdog_at_end, watchdog_trips
+    ended = {'current_driver': {'watchdog_trips': '3', 'tripped': 'True',
+                                'tripped_without_state': 'True'},
+             'plant_simulator': {'missed_periods': '0'}}
+    assert watchdog_trips(ended) == {'current_driver': 2}
+    assert watchdog_at_end(ended) == ['current_driver']
+    quiet = {'current_driver': {'watchdog_trips': '3', 'tripped': 'True',
+                                'tripped_without_state': 'False'}}
+    assert watchdog_trips(quiet) == {'current_driver': 3} and watchdog_at_end(quiet) == []
+    assert watchdog_trips({'current_driver': {'watchdog_trips': 'x'}}) == {}

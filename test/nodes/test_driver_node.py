@@ -112,6 +112,7 @@ def test_watchdog_commands_the_failsafe_current_by_the_clock(ros, msgs):
     assert all(m.effort[0] == 0.5 and stamp_to_ns(m.header.stamp) == T0 for m in fails)
     assert node.tripped and node.guard.trips == 1
     assert node.stats.totals['watchdog_trips'] == 1
+    assert node._extra()['tripped_without_state']    # the plant stopped too (a run's end)
     node.diagnostics.publish()
     assert ros.spin_until(lambda: any(s.name.endswith('current_driver')
                                       for d in diags for s in d.status), timeout=5.0)
@@ -160,6 +161,24 @@ def test_a_command_whose_sample_was_skipped_uses_the_newest_state(ros, msgs, loc
     assert msg.effort[0] == inverse_current(SAMPLES[2][4], xs - xu, vs - vu, PlantParams(),
                                             4.0, expected)
     assert node.stats.totals['state_substituted'] == 1
+
+
+def test_a_trip_while_the_state_still_comes_is_not_the_loops_end(ros, msgs):
+    """The controller went quiet, the plant did not: the trip is a real one, and
+    ``tripped_without_state`` (what mre run leaves out of suite.watchdog_trips at the
+    end of a finished run) stays False."""
+    drv = _driver(ros, watchdog_timeout=WATCHDOG_S)
+    node, state_pub = drv[0], drv[1]
+    _step(ros, msgs, drv, 0, SAMPLES[0])
+    xs, vs, xu, vu, _ = SAMPLES[1]
+    k = 1
+    deadline = time.monotonic() + 10.0
+    while not node.tripped and time.monotonic() < deadline:
+        state_pub.publish(msgs.state(T0 + k * DT_NS, xs, vs, xu, vu))
+        k += 1
+        ros.spin_for(0.02)
+    assert node.tripped and node.stats.totals['watchdog_trips'] == 1
+    assert node._extra()['tripped'] and not node._extra()['tripped_without_state']
 
 
 def test_watchdog_waits_for_the_first_command(ros, msgs):

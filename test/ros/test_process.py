@@ -166,3 +166,38 @@ def test_without_the_privilege_one_warning_and_normal_scheduling(monkeypatch, ca
     assert len(err) == 1 and 'SCHED_FIFO refused' in err[0] and 'MRE_RT_PRIORITY=0' in err[0]
     assert calls and set(calls) == {os.SCHED_OTHER}
     assert process.rt_permitted(50) is not None
+
+
+@pytest.mark.parametrize('mode', ['onfault', 'all', 'none'])
+def test_memory_is_locked_as_it_is_touched_by_default(mode):
+    """``onfault`` (the default) locks pages when first touched: a 64 MB mapping nobody
+    touched stays out of RAM. ``all`` (ros2_control's flags) makes it resident at once,
+    which is how every thread's stack and malloc arena took a loop process to 313 MB."""
+    import os
+    import subprocess
+    import sys
+    code = ('import mmap\nfrom mre_control.ros.process import lock_memory\n'
+            'def kb(key): return int([l for l in open("/proc/self/status") '
+            'if l.startswith(key)][0].split()[1])\n'
+            f'ok = lock_memory({mode!r}); rss = kb("VmRSS"); m = mmap.mmap(-1, 64 << 20)\n'
+            'print(ok, kb("VmLck"), kb("VmRSS") - rss)')
+    done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          env=dict(os.environ), timeout=60)
+    assert done.returncode == 0, done.stderr
+    ok, locked_kb, grown_kb = done.stdout.split()
+    if mode == 'none':
+        assert (ok, locked_kb) == ('False', '0') and int(grown_kb) < 1024
+    elif ok == 'True':
+        assert int(locked_kb) >= 64 << 10            # the new mapping is locked too
+        if mode == 'onfault':
+            assert int(grown_kb) < 1024
+        else:
+            assert int(grown_kb) >= 64 << 10
+    else:
+        assert 'mlockall refused' in done.stderr
+
+
+def test_a_malformed_lock_mode_is_one_warning_and_no_lock(capsys):
+    from mre_control.ros.process import lock_memory
+    assert lock_memory('sometimes') is False
+    assert 'MRE_MLOCK=' in capsys.readouterr().err
