@@ -18,6 +18,7 @@ Nothing here imports rclpy at module level.
 from __future__ import annotations
 
 import functools
+import json
 import os
 from pathlib import Path
 import re
@@ -225,10 +226,27 @@ def qos_to_rclpy(profile: Mapping[str, Any], depth: int | None = None):
 
 
 def qos_yaml(profiles: Iterable[Mapping[str, Any]]) -> str:
-    """The YAML text rosbag2 stores in the MCAP channel metadata ``offered_qos_profiles``."""
+    """The YAML text rosbag2 stores in the MCAP channel metadata ``offered_qos_profiles``.
+
+    Cached by value: PyYAML's emitter took about 1 ms a topic, on the loop's thread when
+    the recorder shares the loop's process (``mre run --single-process``), for profiles
+    that repeat from topic to topic and file to file."""
     profiles = [dict(p) for p in profiles]
     if not profiles:
         return ''
+    try:
+        key = json.dumps(profiles)
+    except (TypeError, ValueError):           # not JSON-able: no cache
+        return _qos_yaml(profiles)
+    return _qos_yaml_of(key)
+
+
+@functools.lru_cache(maxsize=256)
+def _qos_yaml_of(key: str) -> str:
+    return _qos_yaml(json.loads(key))
+
+
+def _qos_yaml(profiles: list[dict[str, Any]]) -> str:
     return yaml.safe_dump(profiles, default_flow_style=False, sort_keys=False).rstrip('\n')
 
 

@@ -114,6 +114,16 @@ def _fast_chunks(writer: _McapWriter) -> _McapWriter:
     return writer
 
 
+def _entry_bound(topic: TopicInfo) -> int:
+    """An upper bound of the bytes ``topic`` adds to metadata.yaml [bytes]: its fields,
+    its offered QoS profiles as YAML with up to 16 more spaces of indentation a line, and
+    room for the keys and a 20-digit message count."""
+    qos = schemas.qos_yaml(topic.offered_qos_profiles)
+    return (len(topic.name) + len(topic.type) + len(topic.serialization_format)
+            + len(topic.type_description_hash or '') + len(qos)
+            + 16 * (qos.count('\n') + 2) + 512)
+
+
 class _File:
     """The MCAP file being written."""
 
@@ -163,8 +173,8 @@ class _File:
             raise DiskFull(self.path)
 
     def add_topic(self, topic: TopicInfo) -> None:
-        record = (len(topic.name) + len(topic.type) + len(topic.schema_text)
-                  + len(schemas.qos_yaml(topic.offered_qos_profiles)) + 256)
+        qos = schemas.qos_yaml(topic.offered_qos_profiles)
+        record = len(topic.name) + len(topic.type) + len(topic.schema_text) + len(qos) + 256
         self.make_room(2 * record)
         self.record_bytes += record
         if topic.type not in self.schema_ids:
@@ -172,7 +182,7 @@ class _File:
                 topic.type, topic.schema_encoding, topic.schema_text.encode('utf-8'))
         self.channel_ids[topic.name] = self.mcap.register_channel(
             topic.name, topic.serialization_format, self.schema_ids[topic.type],
-            {'offered_qos_profiles': schemas.qos_yaml(topic.offered_qos_profiles),
+            {'offered_qos_profiles': qos,
              'topic_type_hash': topic.type_description_hash})
 
     @property
@@ -333,7 +343,9 @@ class BagWriter:
             schema_encoding=encoding, schema_text=text)
         self.topics[name] = topic
         assert self._file is not None
-        self._file.extra_reserve = self._closing_bytes()
+        # what the topic adds to the closing metadata, bounded without dumping it all
+        # again (PyYAML took 2-7 ms, in the loop's thread with --single-process)
+        self._file.extra_reserve += 2 * _entry_bound(topic)
         self._file.add_topic(topic)
         return topic
 

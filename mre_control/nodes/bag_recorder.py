@@ -330,9 +330,20 @@ class BagRecorder(ControlPathNode):
             self._subscribe(suite.STATE, suite.TOPICS[suite.STATE][0], [], early=True)
 
     def discover(self) -> None:
-        """Subscribe to new matching topics that have publishers."""
+        """Subscribe to new matching topics that have publishers, and register the early
+        subscriptions whose publishers have appeared (before their first message: the
+        registration cost 1-10 ms a topic, on the loop's thread where the recorder
+        shares the loop's process, and the suite's publishers exist before the loop
+        starts)."""
         if self._closed:
             return
+        for topic in self.topics.values():
+            if not topic.registered and self.disk_full is None \
+                    and self.count_publishers(topic.name):
+                try:
+                    self._register(topic)
+                except OSError:        # no room: the first message says so (_store)
+                    pass
         for name, types in self.get_topic_names_and_types():
             if name in self.topics or not types or not self._selected(name) or (
                     name == suite.STATE and self.unheard):

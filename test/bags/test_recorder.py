@@ -190,6 +190,11 @@ def test_early_subscription_to_suite_topics(ros_context, executor, helpers, tmp_
     pub = talker.create_publisher(WrenchStamped, '/mre/force_cmd', command_qos())
     executor.add_node(talker)
     assert helpers.spin_until(executor, lambda: pub.get_subscription_count() == 1, 10)
+    # registered once its publisher is seen, before any message (not in the first
+    # message's callback, which may share the loop's thread); the unpublished one not
+    assert helpers.spin_until(executor, lambda: rec.topics['/mre/force_cmd'].registered, 5)
+    assert not rec.topics['/mre/current_cmd'].registered
+    assert rec.stats()['/mre/force_cmd']['received'] == 0
     helpers.spin_for(executor, 0.3)
     for k in range(50):
         msg = WrenchStamped()

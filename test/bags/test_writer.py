@@ -247,3 +247,32 @@ def test_fast_chunk_builder_writes_the_bytes_mcap_writes(compression):
     stock, fast = write(False), write(True)
     assert len(stock) > 100_000
     assert fast == stock
+
+
+def test_the_closing_reserve_bounds_the_metadata_without_dumping_it(tmp_path):
+    """add_topic adds a bound of the topic's metadata to the room kept for closing the
+    file (not a dump of the whole metadata each time, which stalled an in-process
+    recorder's loop for milliseconds a topic); the bound holds for every count."""
+    qos = dict(history='keep_last', depth=100, reliability='reliable', durability='volatile',
+               deadline={'sec': 9, 'nsec': 0}, lifespan={'sec': 9, 'nsec': 0},
+               liveliness='automatic', liveliness_lease_duration={'sec': 9, 'nsec': 0},
+               avoid_ros_namespace_conventions=False)
+    w = BagWriter(tmp_path / 'bag', custom_data={'note': 'x' * 300})
+    for i in range(12):
+        profiles = [dict(qos, depth=i + 1)] * (i % 3)       # none, one or two offers
+        w.add_topic(f'/topic/with/a/long/name/{i}' * (1 + i % 2), 'sensor_msgs/msg/JointState',
+                    offered_qos_profiles=profiles, type_description_hash='RIHS01_' + 'a' * 64)
+        assert w._file.extra_reserve >= w._closing_bytes()
+    for i in range(12):
+        w.write(next(iter(w.topics)), b'\0' * 16, 10**18 + i)
+    w._file.info.message_count = 10**19 - 1                   # the widest count
+    assert w._file.extra_reserve >= w._closing_bytes()
+    w.close()
+
+
+def test_qos_yaml_is_cached_by_value():
+    a = [{'history': 'keep_last', 'depth': 10}]
+    assert schemas.qos_yaml(a) == '- history: keep_last\n  depth: 10'
+    assert schemas.qos_yaml([dict(a[0])]) is schemas.qos_yaml(a)
+    assert schemas.qos_yaml([{'history': 'keep_last', 'depth': 11}]).endswith('depth: 11')
+    assert schemas.qos_yaml([]) == ''
