@@ -144,7 +144,8 @@ def run_bench(out: Path, repeats: int | None = 5, *, offline_part: bool = True,
               suite_duration: float | None = None, rates: Sequence[float] | None = None,
               executors: Sequence[str] | None = None, runs_dir: Path | None = None,
               transports: Sequence[str] | None = None, replay_part: bool = False,
-              command: Sequence[str] | None = None) -> dict[str, Any]:
+              command: Sequence[str] | None = None,
+              sensors: Sequence[str] = ()) -> dict[str, Any]:
     """Run the benchmarks, print a table and write ``out`` (JSON).
 
     ``quick`` fills what is not given from :data:`QUICK` instead of :data:`DEFAULTS`.
@@ -174,7 +175,7 @@ def run_bench(out: Path, repeats: int | None = 5, *, offline_part: bool = True,
         from mre_control.bench import suite as bs
         configs = bs.matrix(rates or preset['rates'], executors or bs.EXECUTORS,
                             bs.comparison_transports() if transports is None
-                            else transports)
+                            else transports, sensors)
         print(f'suite: {len(configs)} configurations x {reps} repeats, {duration:g} s each, '
               'round robin')
         suite = bs.run_suite(configs, reps, duration, runs_dir)

@@ -83,6 +83,9 @@ class SuiteConfig:
     cpus: str = ''
     """``mre run --cpus`` of the run; empty: its default, ``auto`` (the loop on one CPU
     where that pays, :mod:`mre_control.ros.cpus`)."""
+    sensors: str = ''
+    """``mre run --sensors`` of the run (a rig grade: the plant publishes raw sensor
+    signals and ``state_estimator`` joins the loop); empty: the default, ideal."""
 
     @property
     def layout(self) -> str:
@@ -98,7 +101,8 @@ class SuiteConfig:
                 f'{"" if self.record else " no-record"}'
                 f'{self._scheduling}'
                 f'{f" {self.transport}" if self.transport else ""}'
-                f'{cpus}')
+                f'{cpus}'
+                f'{f" sensors {self.sensors}" if self.sensors else ""}')
 
     @property
     def _scheduling(self) -> str:
@@ -124,18 +128,22 @@ class SuiteConfig:
             args.append('--no-record')
         if self.cpus:
             args += ['--cpus', self.cpus]
+        if self.sensors:
+            args += ['--sensors', self.sensors]
         return args
 
 
 def matrix(rates: Sequence[float] = RATES, executors: Sequence[str] = EXECUTORS,
-           transports: Sequence[str] = ()) -> list[SuiteConfig]:
+           transports: Sequence[str] = (), sensors: Sequence[str] = ()
+           ) -> list[SuiteConfig]:
     """Every rate x {multi-process, single-process} x executor, recording on, under the
     default scheduling (SCHED_FIFO where permitted); plus at :data:`GOAL_RATE` (events):
     the recorder's overhead (the same without recording); each of ``transports`` named
     explicitly (recording on and off), to compare with the default; the two-process
     layout (``split``); and normal scheduling (``MRE_RT_PRIORITY=0``) for the three
     layouts, where the CPU plan matters, with the default plan (``auto`` pins the loop
-    to one CPU) and without (``--cpus none``)."""
+    to one CPU) and without (``--cpus none``); and for each grade of ``sensors``, the
+    default and the split layout with the state estimator in the loop."""
     configs = [SuiteConfig(float(r), sp, ex) for r in rates for sp in (False, True)
                for ex in executors]
     if any(float(r) == GOAL_RATE for r in rates):
@@ -150,6 +158,8 @@ def matrix(rates: Sequence[float] = RATES, executors: Sequence[str] = EXECUTORS,
         configs += [SuiteConfig(GOAL_RATE, split=True, rt_priority=0)]
         configs += [SuiteConfig(GOAL_RATE, split=sp, cpus='none', rt_priority=0)
                     for sp in (False, True)]
+        configs += [SuiteConfig(GOAL_RATE, split=sp, sensors=g)
+                    for g in sensors for sp in (False, True)]
     return configs
 
 

@@ -51,13 +51,19 @@ def _bench(args: argparse.Namespace) -> int:
         from mre_control.ros.control_path.transport import TRANSPORTS
         if any(t not in TRANSPORTS for t in transports):
             raise ParameterError('--transports', args.transports, f'a list of {TRANSPORTS}')
+    sensors = [g for g in (args.sensors or '').split(',') if g]
+    if sensors:
+        from mre_sim.rig_loop import SENSOR_CHOICES
+        grades = [g for g in SENSOR_CHOICES if g != 'ideal']
+        if any(g not in grades for g in sensors):
+            raise ParameterError('--sensors', args.sensors, f'a list of {", ".join(grades)}')
     every = not (args.offline or args.suite or args.floor or args.replay)
     run_bench(Path(args.out or 'out/bench.json'), args.repeats,
               offline_part=args.offline or every, suite_part=args.suite or every,
               floor_part=args.floor or every, replay_part=args.replay or every,
               quick=args.quick, suite_duration=args.suite_duration,
               rates=_floats(args.rates, '--rates'), executors=executors, runs_dir=runs_dir,
-              transports=transports, command=['mre', *sys.argv[1:]])
+              transports=transports, command=['mre', *sys.argv[1:]], sensors=sensors)
     return 0
 
 
@@ -135,6 +141,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                             '(native where built); each adds its multi- and single-process '
                             'runs at 1000 Hz, recorded and not (default: rclpy when the '
                             'default is native; none: no comparison)')
+    bench.add_argument('--sensors', default=None, metavar='GRADE,...',
+                       help='suite: also run the default and the split layout at 1000 Hz '
+                            'with these rig sensor grades (typical, poor, rig), the state '
+                            'estimator in the loop (default: none)')
     bench.add_argument('--runs-dir', default=None, metavar='DIR',
                        help="keep every run's output here (default: a temporary directory, "
                             'removed)')

@@ -101,6 +101,11 @@ def test_matrix_covers_rates_layouts_executors_and_the_recorder():
     no_record = [c for c in configs if not c.record]
     assert {(c.rate_hz, c.single_process) for c in no_record} == {(1000.0, False),
                                                                   (1000.0, True)}
+    rig = [c for c in bs.matrix([1000.0], ['events'], (), ['rig']) if c.sensors]
+    assert [c.key for c in rig] == ['1000 Hz multi-process events sensors rig',
+                                    '1000 Hz split events sensors rig']
+    assert rig[1].run_args('OUT', 5.0)[-4:] == ['--layout', 'split', '--sensors', 'rig']
+    assert not any(c.sensors for c in configs)
     assert [c.key for c in bs.matrix([2000.0], ['events'])] == [
         '2000 Hz multi-process events', '2000 Hz single-process events']
     args = bs.SuiteConfig(2000.0, True, 'single', False).run_args('OUT', 5.0)
@@ -344,6 +349,8 @@ def test_bench_cli_flags(monkeypatch):
     assert run('--suite')[3]['transports'] is None          # the default comparison
     assert run('--suite', '--transports', 'rclpy')[3]['transports'] == ['rclpy']
     assert run('--suite', '--transports', 'none')[3]['transports'] == []
+    assert run('--suite')[3]['sensors'] == []
+    assert run('--suite', '--sensors', 'rig,poor')[3]['sensors'] == ['rig', 'poor']
     assert run('--soak') == ('soak', 'out/soak.json', 600.0, 5.0)
     assert run('--soak', '30', '--soak-interval', '2', '--out', 'x.json') == (
         'soak', 'x.json', 30.0, 2.0)
@@ -353,6 +360,7 @@ def test_bench_cli_flags(monkeypatch):
                                   ['--rates', '0,1000'],
                                   ['--executors', 'multi'], ['--repeats', '0'],
                                   ['--transports', 'zenoh'],
+                                  ['--sensors', 'ideal'], ['--sensors', 'rig,good'],
                                   ['--soak', '-1']])
 def test_bench_cli_refuses_bad_flags(argv, capsys):
     from mre_control.cli import main
