@@ -23,6 +23,7 @@ import statistics
 import sys
 import time
 from typing import Any, Callable, Sequence
+import warnings
 
 from mre_control.studies.runner import execute, make_tasks
 from mre_control.studies.spec import parse_study
@@ -58,6 +59,14 @@ def _cpu_s(pid: int) -> float:
     return t.user + t.system
 
 
+def _machine_s() -> dict[str, float]:
+    """Busy and stolen CPU time of the whole machine so far [s] (all cores)."""
+    import psutil
+    t = psutil.cpu_times()
+    return {'busy': sum(t) - t.idle - getattr(t, 'iowait', 0.0) - getattr(t, 'steal', 0.0),
+            'steal': getattr(t, 'steal', 0.0)}
+
+
 def _cpu_clocks(client: Any | None) -> Callable[[], dict[str, float]]:
     """``() -> {'command': s, 'workers': s}``: CPU time so far of this process (with a
     LocalCluster: the client, the scheduler and the nannies) and of the workers."""
@@ -70,18 +79,23 @@ def _cpu_clocks(client: Any | None) -> Callable[[], dict[str, float]]:
 
 def throughput(client: Any | None, runs: int, batch: int) -> dict[str, Any]:
     """runs/s and steps/s of ``runs`` 1 s ISO C runs (proposed, 1 kHz) in tasks of
-    ``batch``, the CPU time per run [ms] of the command and of the workers, and the load
-    average at the end."""
+    ``batch``; the CPU time per run [ms] of the command and of the workers; the cores
+    that other processes kept busy, and that the hypervisor stole, meanwhile (mean over
+    the wall time); the load average at the end."""
     spec = _spec(runs)
     tasks = make_tasks(spec.runs, batch, 'native')
     clocks = _cpu_clocks(client)
-    before = clocks()
+    before, machine = clocks(), _machine_s()
     outcome = execute(tasks, client)
-    after = clocks()
+    after, machine_after = clocks(), _machine_s()
+    ours = sum(after.values()) - sum(before.values())
+    wall = outcome.wall_s
     steps = sum(r.config.duration * r.config.rate_hz for r in spec.runs)
-    return {'batch': batch, 'tasks': len(tasks), 'wall_s': outcome.wall_s,
-            'runs_per_s': runs / outcome.wall_s, 'steps_per_s': steps / outcome.wall_s,
+    return {'batch': batch, 'tasks': len(tasks), 'wall_s': wall,
+            'runs_per_s': runs / wall, 'steps_per_s': steps / wall,
             'cpu_ms_per_run': {k: 1e3 * (after[k] - before[k]) / runs for k in after},
+            'other_cores': max(0.0, machine_after['busy'] - machine['busy'] - ours) / wall,
+            'stolen_cores': (machine_after['steal'] - machine['steal']) / wall,
             'load': load()}
 
 
@@ -106,6 +120,13 @@ def tune_methods(client: Any, workers: int, trials: int) -> dict[str, Any]:
         out['dask_storage_trials_per_s'] = None
         return out
     import optuna
+
+    def quiet() -> None:
+        # the workers would log every trial, and warn that DaskStorage is experimental
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
+        warnings.simplefilter('ignore', optuna.exceptions.ExperimentalWarning)
+    client.run(quiet)
+    quiet()
     storage = DaskStorage(client=client)
     study = optuna.create_study(storage=storage, direction='minimize',
                                 sampler=make_study(0).sampler)
@@ -139,7 +160,8 @@ def _on_cluster(workers: int, runs: int, batches: Sequence[int],
 
 def summary(samples: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """The repeats of one configuration and batch: median, min and max runs/s, the
-    median CPU per run of each process, and every sample's rate with its load."""
+    median CPU per run of each process and of other processes' cores, and every
+    sample's rate with its load."""
     rates = [s['runs_per_s'] for s in samples]
     cpu = {k: statistics.median(s['cpu_ms_per_run'][k] for s in samples)
            for k in samples[0]['cpu_ms_per_run']}
@@ -148,7 +170,9 @@ def summary(samples: Sequence[dict[str, Any]]) -> dict[str, Any]:
             'runs_per_s_max': max(rates),
             'steps_per_s': statistics.median(s['steps_per_s'] for s in samples),
             'cpu_ms_per_run': cpu,
-            'samples': [{'runs_per_s': s['runs_per_s'], 'load': s['load']} for s in samples]}
+            'other_cores': statistics.median(s['other_cores'] for s in samples),
+            'samples': [{k: s[k] for k in ('runs_per_s', 'load', 'other_cores', 'stolen_cores')}
+                        for s in samples]}
 
 
 def run(runs: int, batches: Sequence[int], trials: int, repeats: int = 3) -> dict[str, Any]:
@@ -183,9 +207,12 @@ def run(runs: int, batches: Sequence[int], trials: int, repeats: int = 3) -> dic
     result['one_worker_of_in_process'] = best[1] / best[IN_PROCESS]
     top = max(per[2], key=lambda b: b['runs_per_s'])
     cpu = sum(top['cpu_ms_per_run'].values())
+    cores = os.cpu_count() or 1
+    free = max(cores - top['other_cores'], 0.0)
     result['two_workers_cpu_bound'] = {
-        'batch': top['batch'], 'cpu_ms_per_run': cpu,
-        'runs_per_s': 1e3 * (os.cpu_count() or 1) / cpu if cpu > 0 else None}
+        'batch': top['batch'], 'cpu_ms_per_run': cpu, 'other_cores': top['other_cores'],
+        'runs_per_s': 1e3 * cores / cpu if cpu > 0 else None,
+        'runs_per_s_left_by_others': 1e3 * free / cpu if cpu > 0 else None}
     result['load_at_end'] = load()
     return result
 
@@ -204,14 +231,15 @@ def report(result: dict[str, Any]) -> str:
              f'{result["repeats"]} alternated repeats; CPU ms per run: command '
              '(client, scheduler, nannies) + workers',
              'batch  in process       1 worker         2 workers        CPU here  CPU 1w      '
-             '  CPU 2w']
+             '  CPU 2w        other processes [cores] here/1w/2w']
     rows = zip(result[IN_PROCESS]['batches'], *(result['workers'][n]['batches']
                                                 for n in (1, 2)))
     for here, one, two in rows:
         cpu = ['{command:.2f}+{workers:.2f}'.format(**b['cpu_ms_per_run']) for b in (one, two)]
+        others = '/'.join(f'{b["other_cores"]:.2f}' for b in (here, one, two))
         lines.append(f'{here["batch"]:5d}  {_rate(here):15s}  {_rate(one):15s}  '
                      f'{_rate(two):15s}  {here["cpu_ms_per_run"]["command"]:8.2f}  '
-                     f'{cpu[0]:12s}  {cpu[1]}')
+                     f'{cpu[0]:12s}  {cpu[1]:12s}  {others}')
     w = result['workers']
     bound = result['two_workers_cpu_bound']
     lines += [f'empty task round trip: {1e3 * w[1]["task_overhead_s"]:.2f} ms (1 worker), '
@@ -222,7 +250,8 @@ def report(result: dict[str, Any]) -> str:
               f'{100 * result["scaling_efficiency_1_to_2"]:.0f} %',
               f'2 workers, batch {bound["batch"]}: {bound["cpu_ms_per_run"]:.2f} ms CPU per '
               f'run in all processes; {m["cores"]} cores allow at most '
-              f'{bound["runs_per_s"] or 0:.0f} runs/s']
+              f'{bound["runs_per_s"] or 0:.0f} runs/s, the {m["cores"] - bound["other_cores"]:.2f}'
+              f' that other processes left {bound["runs_per_s_left_by_others"] or 0:.0f} runs/s']
     if 'tune' in result:
         t = result['tune']
         ds = t['dask_storage_trials_per_s']

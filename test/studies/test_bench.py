@@ -21,7 +21,7 @@ def test_bench_study_measures_both_cluster_sizes(tmp_path, capsys):
               *(w['batches'][0] for w in result['workers'].values())]:
         assert b['batch'] == 2 and b['tasks'] == 2 and len(b['samples']) == 1
         assert b['runs_per_s_min'] <= b['runs_per_s'] <= b['runs_per_s_max']
-        assert all(s['load'] >= 0 for s in b['samples'])
+        assert all(s['load'] >= 0 and 0 <= s['other_cores'] for s in b['samples'])
         assert b['steps_per_s'] == pytest.approx(b['runs_per_s'] * 1000)  # 1 s at 1 kHz
     for w in result['workers'].values():
         assert w['task_overhead_s'] > 0 and w['batches'][0]['cpu_ms_per_run']['workers'] > 0
