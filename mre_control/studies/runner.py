@@ -22,10 +22,10 @@ from mre_control.studies.spec import Run, RunConfig
 
 TASK_STEPS = 128_000
 """Closed-loop steps a task holds by default (128 runs of 1 s at 1 kHz, 13 of 10 s).
-Besides its runs a task costs about 6 ms of CPU in the client, the scheduler and the
-worker, and a run about 2.4 ms per 1000 steps (docs/studies.md, Throughput), so a task
-this long keeps that near 2 %; :func:`batch_size` lowers it so every worker gets
-several tasks."""
+On the 2-core VM a task of one run cost about 10 ms of CPU in the client, the scheduler
+and the worker beyond the run, a run about 3 ms per 1000 steps (docs/studies.md,
+Throughput), so a task this long keeps that near 3 %; :func:`batch_size` lowers it so
+every worker gets several tasks."""
 TASKS_PER_WORKER = 4
 """At least this many tasks per worker where the runs allow (load balance at the end)."""
 SUB_BATCH = 16
