@@ -18,9 +18,9 @@ from .metadata import TopicInfo, read_metadata
 from .repair import repair_bag, scan_mcap
 from .writer import BagWriter
 
-__all__ = ['IN_PROCESS_CHUNK_SIZE', 'RECORDER', 'BagWriter', 'TopicInfo', 'default_bag',
-           'in_process_args', 'mcap_files', 'read_metadata', 'record_hook', 'repair_bag',
-           'run_messages', 'run_samples', 'scan_mcap']
+__all__ = ['IN_PROCESS_CHUNK_SIZE', 'IN_PROCESS_MAX_BAG_DURATION', 'RECORDER', 'BagWriter',
+           'TopicInfo', 'default_bag', 'in_process_args', 'mcap_files', 'read_metadata',
+           'record_hook', 'repair_bag', 'run_messages', 'run_samples', 'scan_mcap']
 
 
 RECORDER = 'bag_recorder'
@@ -79,13 +79,19 @@ IN_PROCESS_CHUNK_SIZE = 64 * 1024
 holds the loop's thread, 0.9 ms for the default 768 KiB (copying it) and about 0.1 ms for
 64 KiB; with 64 KiB the single-process suite missed 7 / 16 / 31 periods in 5 s against
 21 / 23 / 45 (three pairs of runs on the 2-vCPU VM)."""
+IN_PROCESS_MAX_BAG_DURATION = 0.0
+"""Split of a recorder beside the loop in one process [s]: none. A split closes one file
+and opens the next on the loop's thread (the summary, metadata.yaml twice with an
+fsync each: about 20 ms on the 2-vCPU VM, a watchdog trip every split), while one file's
+MCAP index grows by about 3.5 MB an hour."""
 
 
 def in_process_args(argv: Sequence[str], node: str = RECORDER) -> list[str]:
     """The ROS arguments of a recorder's ``argv`` (from :func:`record_hook`) for a
     recorder inside another process (``mre run --single-process``): each ``-p
     name:=value`` scoped to ``node`` (``-p node:name:=value``), so no other node of that
-    process takes it, and ``chunk_size`` :data:`IN_PROCESS_CHUNK_SIZE` unless given.
+    process takes it, and ``chunk_size`` :data:`IN_PROCESS_CHUNK_SIZE` and
+    ``max_bag_duration`` :data:`IN_PROCESS_MAX_BAG_DURATION` unless given.
     ValueError for anything but parameters."""
     argv = list(argv)
     rest = argv[argv.index('--ros-args') + 1:] if '--ros-args' in argv else []
@@ -99,6 +105,8 @@ def in_process_args(argv: Sequence[str], node: str = RECORDER) -> list[str]:
         out += ['-p', f'{node}:{rule}']
     if not any(rule.startswith('chunk_size:=') for rule in rest[1::2]):
         out += ['-p', f'{node}:chunk_size:={IN_PROCESS_CHUNK_SIZE}']
+    if not any(rule.startswith('max_bag_duration:=') for rule in rest[1::2]):
+        out += ['-p', f'{node}:max_bag_duration:={IN_PROCESS_MAX_BAG_DURATION}']
     return out
 
 

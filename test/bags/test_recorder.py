@@ -414,6 +414,8 @@ def test_in_process_args_scope_the_recorders_parameters_to_it(tmp_path):
         assert rec.declare_parameter('subscribe_reliable', False).value is True
         assert rec.declare_parameter('state_after_nodes', ['x']).value == ['a']
         assert rec.declare_parameter('chunk_size', 1).value == IN_PROCESS_CHUNK_SIZE
+        # one file: a split would stop the loop's thread (the node's default splits)
+        assert rec.declare_parameter('max_bag_duration', 300.0).value == 0.0
         assert other.declare_parameter('subscribe_reliable', False).value is False
         rec.destroy_node()
         other.destroy_node()
@@ -421,8 +423,9 @@ def test_in_process_args_scope_the_recorders_parameters_to_it(tmp_path):
         rclpy.shutdown(context=ctx)
     with pytest.raises(ValueError, match='only -p'):
         in_process_args(['python', '--ros-args', '-r', 'a:=b'])
-    assert in_process_args(['python', '--ros-args', '-p', 'chunk_size:=2048']) == [
-        '-p', 'bag_recorder:chunk_size:=2048']
+    assert in_process_args(['python', '--ros-args', '-p', 'chunk_size:=2048',
+                            '-p', 'max_bag_duration:=60.0']) == [
+        '-p', 'bag_recorder:chunk_size:=2048', '-p', 'bag_recorder:max_bag_duration:=60.0']
 
 
 def test_batched_takes_keep_receive_times_and_log_time_order(ros_context, executor, helpers,
