@@ -10,10 +10,11 @@
  * rclpy's executor and its Python message objects (docs/benchmarks.md, "Floor").
  *
  *   Reader(owner, node_pointer, kind, topic, reliable, depth, type_support=None)
- *           kind: "joint_state", "wrench", or "serialized" (any type: type_support is
+ *           kind: "joint_state", "wrench", "imu", or "serialized" (any type: type_support is
  *           the rclpy message class's _TYPE_SUPPORT capsule)
  *   reader.take() -> None | (stamp_ns, names, position, velocity, effort)   joint_state
  *                       | (stamp_ns, fx, fy, fz, tx, ty, tz)                 wrench
+ *                       | (stamp_ns, ax, ay, az, (9 covariance floats))      imu
  *                       | bytes (the CDR message, as rclpy's raw=True)       serialized
  *   reader.take_timed() -> None | (bytes, source_ns, received_ns)   serialized: with the
  *           middleware's send and receive times [ns, system clock; 0: not known]
@@ -278,11 +279,6 @@ static int reader_init(Reader * self, PyObject * args, PyObject * kwds)
   if (kind < 0) {
     return -1;
   }
-  if (kind == KIND_IMU) {
-    PyErr_SetString(PyExc_ValueError, "a Reader takes joint_state, wrench or serialized "
-                                      "(imu: take it serialized)");
-    return -1;
-  }
   if (depth < 1) {
     PyErr_SetString(PyExc_ValueError, "depth must be >= 1");
     return -1;
@@ -361,6 +357,23 @@ static PyObject * joint_state_tuple(const sensor_msgs__msg__JointState * m)
   return out;
 }
 
+/* (stamp_ns, ax, ay, az, linear_acceleration_covariance as 9 floats): what the
+ * estimator reads of an accelerometer's Imu; orientation and angular velocity are not
+ * taken. */
+static PyObject * imu_tuple(const sensor_msgs__msg__Imu * m)
+{
+  const double * c = m->linear_acceleration_covariance;
+  PyObject * cov = Py_BuildValue("(ddddddddd)", c[0], c[1], c[2], c[3], c[4], c[5], c[6],
+                                 c[7], c[8]);
+  if (cov == NULL) {
+    return NULL;
+  }
+  PyObject * out = Py_BuildValue("(LdddN)", (long long)stamp_ns(&m->header.stamp),
+                                 m->linear_acceleration.x, m->linear_acceleration.y,
+                                 m->linear_acceleration.z, cov);
+  return out;
+}
+
 static PyObject * reader_take(Reader * self, PyObject * Py_UNUSED(ignored))
 {
   if (!self->live) {
@@ -389,6 +402,9 @@ static PyObject * reader_take(Reader * self, PyObject * Py_UNUSED(ignored))
   }
   if (self->kind == KIND_JOINT_STATE) {
     return joint_state_tuple(&self->msg.js);
+  }
+  if (self->kind == KIND_IMU) {
+    return imu_tuple(&self->msg.imu);
   }
   const geometry_msgs__msg__Wrench * w = &self->msg.wrench.wrench;
   return Py_BuildValue("(Ldddddd)", (long long)stamp_ns(&self->msg.wrench.header.stamp), w->force.x,

@@ -287,9 +287,33 @@ def test_imu_writer_publishes_the_acceleration_and_marks_the_rest_unknown(fp, ro
     a = m.linear_acceleration
     assert (a.x, a.y, a.z) == (0.5, -0.25, -9.81)
     assert m.orientation_covariance[0] == -1.0 and m.angular_velocity_covariance[0] == -1.0
-    node = ros.helper
-    with pytest.raises(ValueError, match='take it serialized'):
-        fp.Reader(node, node.handle.pointer, 'imu', '/fp_test/accel', True, 1)
+
+
+def test_imu_reader_takes_the_stamp_acceleration_and_its_covariance(fp, ros):
+    """What the estimator reads of an accelerometer, from an rclpy publisher: in C, not
+    through rclpy's executor (the estimator's two Imu subscriptions)."""
+    from sensor_msgs.msg import Imu
+
+    from mre_control.ros.control_path.views import VIEWS
+    from mre_control.ros.stamps import set_stamp
+    rd = reader(fp, ros, 'imu', '/fp_test/imu_in')
+    ws = waitset(fp, ros, [rd])
+    pub = ros.helper.create_publisher(Imu, '/fp_test/imu_in', qos(True))
+    matched(ros, pub)
+    msg = Imu()
+    set_stamp(msg.header.stamp, 5_000_000_007)
+    msg.linear_acceleration.x, msg.linear_acceleration.y = 0.125, -0.5
+    msg.linear_acceleration.z = -9.80665
+    msg.linear_acceleration_covariance = [float(i) for i in range(9)]
+    msg.orientation.w = 0.5                      # not taken
+    pub.publish(msg)
+    got = take_within(ws, rd)
+    assert got == (5_000_000_007, 0.125, -0.5, -9.80665, tuple(float(i) for i in range(9)))
+    view = VIEWS['imu'](got)
+    assert (view.header.stamp.sec, view.header.stamp.nanosec) == (5, 7)
+    assert view.linear_acceleration.z == -9.80665
+    assert view.linear_acceleration_covariance[8] == 8.0
+    assert rd.take() is None
 
 
 @BOTH

@@ -57,6 +57,10 @@ class Rig:
                      'acc_u': ros.publisher(Imu, TOPICS['unsprung_imu'], qos),
                      'deflection': ros.publisher(JointState, TOPICS['deflection'], qos)}
         self.current = ros.publisher(JointState, TOPICS['current'], command_qos())
+        # matched before the first sample: a best-effort message sent before discovery
+        # is lost, which a loaded machine made likely
+        assert ros.spin_until(lambda: all(p.get_subscription_count() for p in
+                                          (*self.pubs.values(), self.current))), 'no match'
 
     def sample(self, k: int, acc_s=None, acc_u=None, deflection=None, names=('absorber',),
                expect: bool = True, covariance=(None, None)):
@@ -213,11 +217,15 @@ def test_missing_sensor_warns_and_the_state_goes_on(ros):
     assert rig.node.counters['incomplete'] >= 1
     # it comes back: its next message clears "missing", and the samples after it are
     # answered from all three channels again, not degraded
+    # (the sample it comes back in may be answered before its message is taken: the
+    # channels race, and it was missing then)
     rig.sample(k + 1, *raws[k + 1])
     assert ros.spin_until(lambda: not rig.node.missing, timeout=2.0)
-    out = rig.sample(k + 2, *raws[k + 2])
-    assert not rig.node.output.degraded
-    assert math.isfinite(_state(out)[0])
+    incomplete = rig.node.counters['incomplete']
+    outs = [rig.sample(j, *raws[j]) for j in range(k + 2, k + 5)]
+    assert rig.node.counters['incomplete'] == incomplete     # all three channels each
+    assert not rig.node.output.degraded        # past the deflection's delay (1 sample)
+    assert all(math.isfinite(_state(m)[0]) for m in outs)
 
 
 def test_in_lockstep_a_stall_does_not_make_a_sensor_missing(ros):

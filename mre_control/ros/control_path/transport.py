@@ -10,9 +10,10 @@ from sensor_msgs.msg import Imu, JointState
 
 TRANSPORT_ENV = 'MRE_TRANSPORT'
 TRANSPORTS = ('rclpy', 'native')
-KINDS = {JointState: 'joint_state', WrenchStamped: 'wrench'}
-"""The message types the native transport takes, by its name for them."""
-OUTLET_KINDS = {**KINDS, Imu: 'imu'}
+KINDS = {JointState: 'joint_state', WrenchStamped: 'wrench', Imu: 'imu'}
+"""The message types the native transport takes, by its name for them (of an Imu: the
+stamp, the linear acceleration and its covariance)."""
+OUTLET_KINDS = dict(KINDS)
 """... and the ones it publishes."""
 
 

@@ -54,12 +54,23 @@ class WrenchStampedView:
         self.wrench = _Wrench(t)
 
 
+class ImuView:
+    """A taken Imu: ``header.stamp``, ``linear_acceleration`` and its covariance (what
+    the native reader takes of it; orientation and angular velocity are not read)."""
+    __slots__ = ('header', 'linear_acceleration', 'linear_acceleration_covariance')
+
+    def __init__(self, t: tuple) -> None:
+        self.header = _Header(t[0])
+        self.linear_acceleration = _Vector3(t[1], t[2], t[3])
+        self.linear_acceleration_covariance = t[4]
+
+
 def _as_is(data: Any) -> Any:
     return data
 
 
 VIEWS: dict[str, Callable[[Any], Any]] = {'joint_state': JointStateView,
-                                          'wrench': WrenchStampedView,
+                                          'wrench': WrenchStampedView, 'imu': ImuView,
                                           'serialized': _as_is}
 """What a handler gets for each kind of reader (serialized: the CDR bytes, as from
 rclpy's ``raw=True``)."""
