@@ -62,11 +62,11 @@ _STAMP = struct.Struct('<iI')
 GAP_TOPICS = [t for t in suite.TOPICS if t != suite.DIAGNOSTICS]
 """Fixed-rate stamped topics whose stamp gaps count as missing samples by default."""
 COMMAND_TOPICS = (suite.FORCE, suite.CURRENT, suite.CONTROLLER_STATE)
+"""The suite's topics published with :func:`command_qos` (``MRE_COMMAND_RELIABILITY``)."""
 MAX_BAG_DURATION = 300.0
 """Default split [s]: a file per 5 minutes of recording (about 200 MB at the suite's 1 kHz).
 The MCAP writer keeps every closed chunk's index until its file closes, and that grew a
 single-file recording by 3.5 MB/hour (docs/benchmarks.md, "Long runs")."""
-"""The suite's topics published with :func:`command_qos` (``MRE_COMMAND_RELIABILITY``)."""
 
 
 def _descriptor(text: str, read_only: bool = True, lo: float | None = None,
